@@ -1,0 +1,15 @@
+"""ntsmc-gym: robust model-based control and learned policies on the same simulated arm.
+
+Importing the package registers the Gymnasium id ``ntsmc_gym/ArmTracking-v0``.
+"""
+
+from gymnasium.envs.registration import register, registry
+
+__version__ = "0.1.0"
+
+ENV_ID = "ntsmc_gym/ArmTracking-v0"
+
+if ENV_ID not in registry:
+    register(id=ENV_ID, entry_point="ntsmc_gym.envs.arm_tracking:ArmTrackingEnv")
+
+__all__ = ["ENV_ID", "__version__"]
