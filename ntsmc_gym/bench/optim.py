@@ -1,0 +1,212 @@
+"""Benchmark: MCSS vs CSS vs differential evolution vs random search at an equal budget.
+
+``ntsmc-gym bench optim [--budget 10000] [--seeds 10] [--dims 10 30] [--out table.md]``
+
+For each test function (sphere, Rosenbrock, Rastrigin, Ackley, Griewank) and dimension, every
+method gets the same number of cost evaluations and the same seeds; the table reports the
+median and the inter-quartile range (25th-75th percentile) of the final best cost, and the
+ratio of the MCSS median to the CSS and DE medians measured in the same run (< 1: MCSS
+better). Costs are evaluated vectorised (one call per population) only to keep the run short;
+this changes no method's behaviour.
+
+Differential evolution is scipy's ``differential_evolution`` (``best1bin``, mutation (0.5, 1),
+recombination 0.7, ``polish=False``, ``tol=0``), run twice: with scipy's default population
+(``popsize=15``, i.e. 15 d members) and with a population matched to the swarms (``popsize =
+max(1, round(N / d))``); ``maxiter`` is set so that ``popsize * d * (maxiter + 1)`` does not
+exceed the budget (DE therefore gets at most the budget, never more).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+from ntsmc_gym.optim import minimize
+from ntsmc_gym.optim.functions import TEST_FUNCTIONS
+
+METHOD_LABELS = {
+    "mcss": "MCSS",
+    "css": "CSS",
+    "de": "DE (popsize 15)",
+    "de_n": "DE (pop ~N)",
+    "random": "random",
+}
+
+
+def _run_swarm(method: str, f: Callable, bounds: list, budget: int, seed: int, n: int) -> float:
+    res = minimize(
+        f,
+        bounds,
+        method=method,
+        n_agents=n,
+        max_iter=10**9,
+        max_nfev=budget,
+        seed=seed,
+        vectorized=True,
+    )
+    return res.fun
+
+
+def _run_de(f: Callable, bounds: list, budget: int, seed: int, popsize: int) -> float:
+    from scipy.optimize import differential_evolution
+
+    d = len(bounds)
+    maxiter = budget // (popsize * d) - 1
+    if maxiter < 1:
+        raise ValueError(f"budget={budget} too small for DE with popsize={popsize} in {d}-D")
+    res = differential_evolution(
+        lambda xt: f(xt.T),
+        bounds,
+        popsize=popsize,
+        maxiter=maxiter,
+        polish=False,
+        tol=0.0,
+        atol=0.0,
+        rng=seed,
+        vectorized=True,
+        updating="deferred",
+    )
+    if res.nfev > budget:  # pragma: no cover - guards the equal-budget claim
+        raise RuntimeError(f"DE used {res.nfev} > {budget} evaluations")
+    return float(res.fun)
+
+
+def _run_random(f: Callable, bounds: list, budget: int, seed: int) -> float:
+    b = np.asarray(bounds)
+    rng = np.random.default_rng(seed)
+    best = np.inf
+    for start in range(0, budget, 1000):
+        k = min(1000, budget - start)
+        x = b[:, 0] + rng.random((k, len(b))) * (b[:, 1] - b[:, 0])
+        best = min(best, float(np.min(f(x))))
+    return best
+
+
+def run_one(method: str, name: str, d: int, budget: int, seed: int, n_agents: int) -> float:
+    """Final best cost of ``method`` on test function ``name`` in ``d`` dimensions."""
+    f, half = TEST_FUNCTIONS[name]
+    bounds = [(-half, half)] * d
+    if method in ("mcss", "css"):
+        return _run_swarm(method, f, bounds, budget, seed, n_agents)
+    if method == "de":
+        return _run_de(f, bounds, budget, seed, 15)
+    if method == "de_n":
+        return _run_de(f, bounds, budget, seed, max(1, round(n_agents / d)))
+    if method == "random":
+        return _run_random(f, bounds, budget, seed)
+    raise ValueError(f"method={method!r} unknown; choose from {sorted(METHOD_LABELS)}")
+
+
+def _fmt(v: float) -> str:
+    return f"{v:.3g}"
+
+
+def run_benchmark(
+    functions: list[str],
+    dims: list[int],
+    budget: int,
+    seeds: list[int],
+    n_agents: int = 20,
+    methods: list[str] | None = None,
+) -> tuple[str, dict]:
+    """Run everything; return (Markdown table, raw results ``{(name, d): {method: costs}}``)."""
+    methods = list(METHOD_LABELS) if methods is None else methods
+    raw: dict = {}
+    times = {m: 0.0 for m in methods}
+    for d in dims:
+        for name in functions:
+            cell = {}
+            for m in methods:
+                t0 = time.perf_counter()
+                cell[m] = np.array([run_one(m, name, d, budget, s, n_agents) for s in seeds])
+                times[m] += time.perf_counter() - t0
+            raw[(name, d)] = cell
+    header = "| function | d | " + " | ".join(f"{METHOD_LABELS[m]} median [IQR]" for m in methods)
+    ratio_cols = [m for m in ("css", "de", "de_n") if m in methods and "mcss" in methods]
+    header += "".join(f" | MCSS/{METHOD_LABELS[m]}" for m in ratio_cols) + " |"
+    lines = [header, "|" + "---|" * (2 + len(methods) + len(ratio_cols))]
+    wins = {m: 0 for m in ratio_cols}
+    for (name, d), cell in raw.items():
+        row = f"| {name} | {d} |"
+        med = {m: float(np.median(v)) for m, v in cell.items()}
+        for m in methods:
+            q1, q3 = np.percentile(cell[m], [25, 75])
+            row += f" {_fmt(med[m])} [{_fmt(q1)}, {_fmt(q3)}] |"
+        for m in ratio_cols:
+            ratio = med["mcss"] / med[m] if med[m] > 0 else (0.0 if med["mcss"] == 0 else np.inf)
+            wins[m] += med["mcss"] < med[m]
+            row += f" {ratio:.2g} |"
+        lines.append(row)
+    n_cells = len(raw)
+    summary = [
+        "",
+        f"Budget {budget} evaluations per run, {len(seeds)} seeds ({seeds[0]}..{seeds[-1]}), "
+        f"N = {n_agents} agents for CSS/MCSS. Ratios < 1: MCSS median lower.",
+    ]
+    for m in ratio_cols:
+        summary.append(f"MCSS median better than {METHOD_LABELS[m]} on {wins[m]}/{n_cells}.")
+    summary.append(
+        "Wall time per method (s): "
+        + ", ".join(f"{METHOD_LABELS[m]} {times[m]:.1f}" for m in methods)
+    )
+    return "\n".join(lines + summary) + "\n", raw
+
+
+def write_atomic(path: str, text: str) -> None:
+    """Write ``text`` to ``path`` via a temporary file in the same directory + ``os.replace``."""
+    directory = os.path.dirname(os.path.abspath(path))
+    os.makedirs(directory, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=directory, prefix=".tmp_", suffix=".md")
+    try:
+        with os.fdopen(fd, "w") as fh:
+            fh.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``ntsmc-gym bench optim``; prints the Markdown table."""
+    parser = argparse.ArgumentParser(
+        prog="ntsmc-gym bench optim", description=__doc__.split("\n")[0]
+    )
+    parser.add_argument("--budget", type=int, default=10000, help="evaluations per run")
+    parser.add_argument("--seeds", type=int, default=10, help="number of seeds (0..n-1)")
+    parser.add_argument("--dims", type=int, nargs="+", default=[10, 30])
+    parser.add_argument(
+        "--functions", nargs="+", default=list(TEST_FUNCTIONS), choices=list(TEST_FUNCTIONS)
+    )
+    parser.add_argument(
+        "--methods", nargs="+", default=list(METHOD_LABELS), choices=list(METHOD_LABELS)
+    )
+    parser.add_argument("--n-agents", type=int, default=20)
+    parser.add_argument("--out", default=None, help="also write the table to this file")
+    args = parser.parse_args(argv)
+    if args.budget < args.n_agents:
+        parser.error(f"--budget {args.budget} must be >= --n-agents {args.n_agents}")
+    if args.seeds < 1:
+        parser.error(f"--seeds {args.seeds} must be >= 1")
+    table, _ = run_benchmark(
+        args.functions,
+        args.dims,
+        args.budget,
+        list(range(args.seeds)),
+        args.n_agents,
+        args.methods,
+    )
+    print(table, end="")
+    if args.out:
+        write_atomic(args.out, table)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
