@@ -1,0 +1,29 @@
+"""Gymnasium wrappers that turn noisy joint measurements into state estimates.
+
+All return ``[q_hat, dq_hat, q_ref, dq_ref, ddq_ref]`` (float32) with their own ``obs_layout``.
+"""
+
+from .base import EstimatorObservation
+from .factory import OBSERVERS, make_observer
+from .finite_difference import FiniteDifferenceObservation
+from .tuned import TunedCovariances, load_tuned_covariances, save_tuned_covariances
+from .ukf_observation import (
+    OracleUKFObservation,
+    UKFObservation,
+    chi2_quantile,
+    default_covariances,
+)
+
+__all__ = [
+    "OBSERVERS",
+    "EstimatorObservation",
+    "FiniteDifferenceObservation",
+    "OracleUKFObservation",
+    "TunedCovariances",
+    "UKFObservation",
+    "chi2_quantile",
+    "default_covariances",
+    "load_tuned_covariances",
+    "make_observer",
+    "save_tuned_covariances",
+]

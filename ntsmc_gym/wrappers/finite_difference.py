@@ -1,0 +1,52 @@
+"""Finite-difference velocity estimate with a first-order low-pass (the simplest baseline)."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+
+from .base import EstimatorObservation
+
+__all__ = ["FiniteDifferenceObservation"]
+
+
+class FiniteDifferenceObservation(EstimatorObservation):
+    """``q_hat = z_q`` (raw measurement), ``dq_hat`` = low-passed finite difference.
+
+    ``v_k = (z_k - z_{k-1}) / dt``, ``dq_hat_k = dq_hat_{k-1} + beta (v_k - dq_hat_{k-1})``
+    with ``beta = 1 - exp(-2 pi cutoff_hz dt)`` (exact discretization of a first-order
+    low-pass); ``dq_hat_0 = 0``.  When the env measures velocities, the measured velocity
+    is low-passed instead of differencing.  Default ``cutoff_hz = 10``: the references
+    move at <= 0.4 Hz, and at 500 Hz with 1-3 mrad noise the raw difference has a noise
+    of ~0.5-1.5 rad/s that the filter cuts by ~4x.
+
+    Args:
+        env: an ``ntsmc_gym/ArmTracking-v0`` environment (possibly wrapped).
+        cutoff_hz: low-pass corner frequency, Hz, ``0 < cutoff_hz``.
+    """
+
+    def __init__(self, env: gym.Env, cutoff_hz: float = 10.0) -> None:
+        gym.utils.RecordConstructorArgs.__init__(self, cutoff_hz=cutoff_hz)
+        super().__init__(env)
+        if not (np.isfinite(cutoff_hz) and cutoff_hz > 0):
+            raise ValueError(f"cutoff_hz must be a positive finite number, got {cutoff_hz!r}")
+        self.cutoff_hz = float(cutoff_hz)
+        self.beta = float(1.0 - np.exp(-2.0 * np.pi * self.cutoff_hz * self.control_dt))
+        self._q_prev = np.zeros(self.n)
+        self._dq = np.zeros(self.n)
+
+    def _start(self, z: np.ndarray, info: dict) -> tuple[np.ndarray, np.ndarray]:
+        n = self.n
+        z = np.nan_to_num(z)
+        self._q_prev = z[:n].copy()
+        self._dq = np.zeros(n)
+        return self._q_prev, self._dq
+
+    def _advance(self, z: np.ndarray, tau: np.ndarray, info: dict
+                 ) -> tuple[np.ndarray, np.ndarray]:
+        n = self.n
+        z = np.nan_to_num(z)
+        v = z[n:] if self.measures_velocity else (z[:n] - self._q_prev) / self.control_dt
+        self._dq = self._dq + self.beta * (v - self._dq)
+        self._q_prev = z[:n].copy()
+        return self._q_prev, self._dq

@@ -1,0 +1,150 @@
+"""Tuned UKF covariances on disk (the MCSS tuner writes them, the UKF wrapper reads them).
+
+File format (JSON object, UTF-8)::
+
+    {
+      "Q_diag": [12 floats > 0],      # process-noise variances, state x = [q (rad), dq (rad/s)]
+      "R_diag": [6 or 12 floats > 0], # measurement variances: q (rad^2), then dq if measured
+      "scenario": "noise",            # scenario the tuning ran on (str)
+      "cost": 0.0123,                 # best cost found (float, finite)
+      "seeds": [0, 1, 2],             # episode seeds used by the tuning cost (list of int)
+      "robot": "puma560",             # robot name or URDF path the tuning ran on (str)
+      ...                             # any further keys are kept in ``extra``
+    }
+
+``len(Q_diag) == 2 n``; ``len(R_diag)`` is ``n`` (positions measured) or ``2 n`` (positions and
+velocities). Files are written atomically (temp file in the same directory, then ``os.replace``).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["TunedCovariances", "load_tuned_covariances", "save_tuned_covariances"]
+
+_REQUIRED = ("Q_diag", "R_diag", "scenario", "cost", "seeds", "robot")
+
+
+@dataclass(frozen=True)
+class TunedCovariances:
+    """Diagonals of Q ``(2n,)`` and R ``(n,)`` or ``(2n,)`` plus the tuning's provenance."""
+
+    Q_diag: np.ndarray
+    R_diag: np.ndarray
+    scenario: str
+    cost: float
+    seeds: tuple[int, ...]
+    robot: str
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def n_joints(self) -> int:
+        return self.Q_diag.shape[0] // 2
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            **self.extra,
+            "Q_diag": [float(v) for v in self.Q_diag],
+            "R_diag": [float(v) for v in self.R_diag],
+            "scenario": self.scenario,
+            "cost": float(self.cost),
+            "seeds": [int(s) for s in self.seeds],
+            "robot": self.robot,
+        }
+
+
+def _diag(name: str, value: Any, where: str) -> np.ndarray:
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{where}: {name} must be a list of numbers ({exc})") from None
+    if arr.ndim != 1 or arr.size == 0:
+        raise ValueError(f"{where}: {name} must be a non-empty list, got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)) or np.any(arr <= 0):
+        raise ValueError(f"{where}: {name} entries must be finite and > 0, got {arr.tolist()}")
+    return arr
+
+
+def _validate(data: Any, where: str) -> TunedCovariances:
+    if not isinstance(data, dict):
+        raise ValueError(f"{where}: expected a JSON object, got {type(data).__name__}")
+    missing = [k for k in _REQUIRED if k not in data]
+    if missing:
+        raise ValueError(f"{where}: missing key(s) {missing}; required {list(_REQUIRED)}")
+    q = _diag("Q_diag", data["Q_diag"], where)
+    r = _diag("R_diag", data["R_diag"], where)
+    if q.size % 2:
+        raise ValueError(f"{where}: Q_diag must have 2n entries (state [q, dq]), got {q.size}")
+    n = q.size // 2
+    if r.size not in (n, 2 * n):
+        raise ValueError(f"{where}: R_diag must have {n} or {2 * n} entries, got {r.size}")
+    cost = data["cost"]
+    if isinstance(cost, bool) or not isinstance(cost, int | float) or not math.isfinite(cost):
+        raise ValueError(f"{where}: cost must be a finite number, got {cost!r}")
+    seeds = data["seeds"]
+    if not isinstance(seeds, list) or not all(
+        isinstance(s, int) and not isinstance(s, bool) for s in seeds
+    ):
+        raise ValueError(f"{where}: seeds must be a list of integers, got {seeds!r}")
+    for key in ("scenario", "robot"):
+        if not isinstance(data[key], str):
+            raise ValueError(f"{where}: {key} must be a string, got {data[key]!r}")
+    extra = {k: v for k, v in data.items() if k not in _REQUIRED}
+    return TunedCovariances(q, r, data["scenario"], float(cost), tuple(seeds), data["robot"],
+                            extra)
+
+
+def load_tuned_covariances(path: str | os.PathLike) -> TunedCovariances:
+    """Read and validate a tuned-covariance JSON file.
+
+    Raises:
+        FileNotFoundError: ``path`` does not exist (message names it).
+        ValueError: not valid JSON, or keys missing / of the wrong type, length or sign.
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise FileNotFoundError(f"tuned covariance file not found: {str(p)!r}")
+    try:
+        data = json.loads(p.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise ValueError(f"{p}: not a valid tuned-covariance JSON file ({exc})") from None
+    return _validate(data, str(p))
+
+
+def save_tuned_covariances(
+    path: str | os.PathLike,
+    Q_diag: Any,
+    R_diag: Any,
+    *,
+    scenario: str,
+    cost: float,
+    seeds: list[int] | tuple[int, ...],
+    robot: str,
+    **extra: Any,
+) -> TunedCovariances:
+    """Validate and write a tuned-covariance file atomically; returns what was written."""
+    data = {**extra, "Q_diag": np.asarray(Q_diag, dtype=float).tolist(),
+            "R_diag": np.asarray(R_diag, dtype=float).tolist(), "scenario": scenario,
+            "cost": float(cost), "seeds": [int(s) for s in seeds], "robot": str(robot)}
+    tuned = _validate(data, str(path))
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=p.name + ".", suffix=".tmp", dir=p.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            json.dump(tuned.to_dict(), fh, indent=2)
+            fh.write("\n")
+        os.replace(tmp, p)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return tuned

@@ -1,0 +1,285 @@
+"""UKF state-estimation wrappers: fixed, adaptive (Sage-Husa R), tuned-from-file, oracle.
+
+State ``x = [q, dq]`` (``L = 2n``), process model the nominal model's
+``step(q, dq, tau, control_dt)`` applied to the whole sigma-point batch with the torque
+actually applied during the control period, measurement ``z = q`` (or ``[q, dq]`` when the
+env measures velocities), additive noise.
+
+Default covariances (``covariances="fixed"`` and the start of ``"adaptive"``):
+
+* **Q** (diagonal): the nominal model misses an unmodelled joint torque of about
+  ``torque_noise_fraction`` (default 3 %) of each torque limit (disturbances, friction,
+  payload in the harder scenarios).  Through ``M0(q_home)^-1`` it is an acceleration
+  uncertainty ``sigma_a = sqrt(diag(M0^-1 diag(sigma_tau^2) M0^-1))``; integrated as white
+  acceleration over one control period ``dt``: ``Q_dq = (dt sigma_a)^2``,
+  ``Q_q = (dt^2 / 2 sigma_a)^2``.  (For the PUMA 560 at 500 Hz: ``sigma_a`` 0.5-4 rad/s^2.)
+* **R** (diagonal): a guess of ``position_std = 1e-3`` rad per joint (encoder + noise), and
+  ``velocity_std = 0.03`` rad/s when velocities are measured.
+* ``P0``: position variance ``R_q``, velocity variance ``(initial_velocity_std)^2`` with
+  ``initial_velocity_std = 1`` rad/s (the estimate starts at ``dq = 0``, reference
+  velocities reach ~1 rad/s); measured velocities start from the measurement instead.
+
+``"adaptive"``: the same Q, fixed (ALGORITHMS.md: Q and R together are poorly
+identifiable), and R estimated online by
+:class:`~ntsmc_gym.filters.SageHusaNoiseEstimator` with ``b = 0.99`` (memory ~200 steps =
+0.4 s at 500 Hz: tracks the scenario's noise drift, period 4 s), diagonal (independent
+channels), classical innovation form, Huber-type weight above the 99.9 % chi-square NIS
+quantile (the ``noise`` scenario has rare 10-sigma outliers), ``prior_count = 20`` (the
+initial guess counts as 20 samples, so the first innovations do not throw R around).
+
+Recovery: if a filter step raises :class:`~ntsmc_gym.filters.FilterNumericalError`
+(e.g. a diverging plant), the filter is re-initialized from the current measurement
+(velocity from the last finite estimate), ``info["ukf"]["reinitialized"]`` is ``True`` and
+:attr:`UKFObservation.n_reinit` counts it.
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from ntsmc_gym.filters import (
+    FilterNumericalError,
+    MerweScaledSigmaPoints,
+    SageHusaNoiseEstimator,
+    UnscentedKalmanFilter,
+)
+
+from .base import EstimatorObservation
+from .tuned import load_tuned_covariances
+
+__all__ = ["OracleUKFObservation", "UKFObservation", "chi2_quantile", "default_covariances"]
+
+
+def chi2_quantile(dof: int, p: float = 0.999) -> float:
+    """Wilson-Hilferty approximation of the chi-square ``p`` quantile (``p`` in {.99,.999})."""
+    z = {0.99: 2.3263, 0.999: 3.0902}[p]
+    a = 2.0 / (9.0 * dof)
+    return float(dof * (1.0 - a + z * np.sqrt(a)) ** 3)
+
+
+def default_covariances(
+    env: gym.Env,
+    *,
+    torque_noise_fraction: float = 0.03,
+    position_std: float = 1e-3,
+    velocity_std: float = 0.03,
+    measure_velocity: bool | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Default diagonal ``(Q (2n, 2n), R (n or 2n, n or 2n))`` for the arm (module doc)."""
+    for name, v in (("torque_noise_fraction", torque_noise_fraction),
+                    ("position_std", position_std), ("velocity_std", velocity_std)):
+        if not (np.isfinite(v) and v > 0):
+            raise ValueError(f"{name} must be a positive finite number, got {v!r}")
+    base = env.unwrapped
+    model = base.nominal_model()
+    n = model.n
+    robot = base.robot
+    q_home = np.asarray(getattr(robot, "home", np.zeros(n)), dtype=float)
+    sig_tau = torque_noise_fraction * np.asarray(robot.torque_limits, dtype=float)
+    Minv = np.linalg.inv(model.mass_matrix(q_home))
+    sig_a = np.sqrt(np.diag(Minv @ np.diag(sig_tau**2) @ Minv.T))
+    dt = float(base.control_dt)
+    Q = np.diag(np.concatenate([(0.5 * dt * dt * sig_a) ** 2, (dt * sig_a) ** 2]))
+    if measure_velocity is None:
+        measure_velocity = "dq" in env.get_wrapper_attr("obs_layout")
+    r = [position_std**2] * n + ([velocity_std**2] * n if measure_velocity else [])
+    return Q, np.diag(r)
+
+
+def _as_matrix(name: str, value: Any, dim: int) -> np.ndarray:
+    arr = np.asarray(value, dtype=float)
+    if arr.shape == (dim,):
+        arr = np.diag(arr)
+    if arr.shape != (dim, dim):
+        raise ValueError(f"{name} must have shape ({dim},) (diagonal) or ({dim}, {dim}), "
+                         f"got {arr.shape}")
+    return arr
+
+
+class UKFObservation(EstimatorObservation):
+    """Replace the measured part of the observation by a UKF estimate ``[q_hat, dq_hat]``.
+
+    Args:
+        env: an ``ntsmc_gym/ArmTracking-v0`` environment (possibly wrapped).
+        covariances: ``"adaptive"`` (R by Sage-Husa, Q fixed), ``"fixed"``, or the path of a
+            tuned-covariance JSON (:func:`~ntsmc_gym.wrappers.load_tuned_covariances`).
+        Q, R: override the default covariances (diagonal vector or full matrix); with a
+            tuned file they override the file's values.
+        P0_velocity_std: initial velocity std when velocities are not measured, rad/s.
+        alpha, beta, kappa: sigma-point parameters.
+        b: Sage-Husa fading factor (adaptive mode).
+        noise_estimator: custom estimator object (adaptive mode), replaces the default.
+        torque_noise_fraction, position_std, velocity_std: knobs of :func:`default_covariances`.
+
+    Observation: ``[q_hat, dq_hat, q_ref, dq_ref, ddq_ref]``, float32, layout in
+    :attr:`obs_layout`.  ``info["ukf"]``: ``P_diag`` ``(2n,)``, ``R``, ``Q`` (copies),
+    ``nis``, ``reinitialized``.
+    """
+
+    def __init__(
+        self,
+        env: gym.Env,
+        covariances: str | os.PathLike = "adaptive",
+        Q: Any = None,
+        R: Any = None,
+        *,
+        P0_velocity_std: float = 1.0,
+        alpha: float = 0.6,
+        beta: float = 2.0,
+        kappa: float = 0.0,
+        b: float = 0.99,
+        noise_estimator: Any = None,
+        torque_noise_fraction: float = 0.03,
+        position_std: float = 1e-3,
+        velocity_std: float = 0.03,
+    ) -> None:
+        gym.utils.RecordConstructorArgs.__init__(
+            self, covariances=covariances, Q=Q, R=R, P0_velocity_std=P0_velocity_std,
+            alpha=alpha, beta=beta, kappa=kappa, b=b, noise_estimator=noise_estimator,
+            torque_noise_fraction=torque_noise_fraction, position_std=position_std,
+            velocity_std=velocity_std)
+        super().__init__(env)
+        n = self.n
+        self.dim_x = 2 * n
+        self.dim_z = 2 * n if self.measures_velocity else n
+        Q0, R0 = default_covariances(env, torque_noise_fraction=torque_noise_fraction,
+                                     position_std=position_std, velocity_std=velocity_std,
+                                     measure_velocity=self.measures_velocity)
+        self.tuned = None
+        if isinstance(covariances, str) and covariances in ("adaptive", "fixed"):
+            self.mode = covariances
+        elif isinstance(covariances, str | os.PathLike) and (
+            str(covariances).endswith(".json") or os.path.isfile(covariances)
+        ):
+            self.mode = "tuned"
+            self.tuned = load_tuned_covariances(covariances)
+            if self.tuned.Q_diag.size != self.dim_x:
+                raise ValueError(f"{covariances}: Q_diag has {self.tuned.Q_diag.size} entries, "
+                                 f"this env needs {self.dim_x}")
+            if self.tuned.R_diag.size != self.dim_z:
+                raise ValueError(f"{covariances}: R_diag has {self.tuned.R_diag.size} entries, "
+                                 f"this env measures {self.dim_z} channels")
+            robot = getattr(getattr(env.unwrapped, "config", None), "robot", None)
+            if robot is not None and str(robot) != self.tuned.robot:
+                gym.logger.warn(f"covariances in {covariances} were tuned on robot "
+                                f"{self.tuned.robot!r}, this env uses {robot!r}")
+            Q0, R0 = np.diag(self.tuned.Q_diag), np.diag(self.tuned.R_diag)
+        else:
+            raise ValueError(f"covariances must be 'adaptive', 'fixed' or a JSON path, "
+                             f"got {covariances!r}")
+        self._Q0 = _as_matrix("Q", Q, self.dim_x) if Q is not None else Q0
+        self._R0 = _as_matrix("R", R, self.dim_z) if R is not None else R0
+        if not (np.isfinite(P0_velocity_std) and P0_velocity_std > 0):
+            raise ValueError(f"P0_velocity_std must be > 0, got {P0_velocity_std!r}")
+        self._p0_vel = float(P0_velocity_std)
+        estimator = None
+        if self.mode == "adaptive":
+            estimator = noise_estimator if noise_estimator is not None else (
+                SageHusaNoiseEstimator(b=b, adapt="R", method="innovation", diagonal=True,
+                                       nis_clip=chi2_quantile(self.dim_z), prior_count=20))
+        elif noise_estimator is not None:
+            raise ValueError("noise_estimator is only used with covariances='adaptive'")
+        self.model = env.unwrapped.nominal_model()
+        self.points = MerweScaledSigmaPoints(self.dim_x, alpha, beta, kappa)
+        dt = self.control_dt
+        model = self.model
+
+        def fx(X: np.ndarray, tau: np.ndarray) -> np.ndarray:
+            tb = np.broadcast_to(tau, (X.shape[0], n))
+            q, dq = model.step(X[:, :n], X[:, n:], tb, dt)
+            return np.concatenate([q, dq], axis=1)
+
+        if self.measures_velocity:
+            def hx(X: np.ndarray) -> np.ndarray:
+                return X
+        else:
+            def hx(X: np.ndarray) -> np.ndarray:
+                return X[:, :n]
+
+        self._fx, self._hx = fx, hx
+        x0 = np.zeros(self.dim_x)
+        # validates Q/R (ValueError naming them) once, at construction
+        self.ukf = UnscentedKalmanFilter(fx, hx, self.points, self._Q0, self._R0, x0,
+                                         self._P0(), noise_estimator=estimator)
+        self.n_reinit = 0
+        self._last_dq = np.zeros(n)
+
+    # ----------------------------------------------------------------- filter
+    def _P0(self) -> np.ndarray:
+        n = self.n
+        rq = np.diag(self._R0)[:n]
+        rv = np.diag(self._R0)[n:] if self.measures_velocity else np.full(n, self._p0_vel**2)
+        return np.diag(np.concatenate([rq, rv]))
+
+    def _x0(self, z: np.ndarray, dq: np.ndarray) -> np.ndarray:
+        n = self.n
+        return np.concatenate([z[:n], z[n:] if self.measures_velocity else dq])
+
+    def _reinit(self, z: np.ndarray, dq: np.ndarray) -> None:
+        self.ukf.Q = self._Q0
+        self.ukf.R = self._R0
+        self.ukf.reset(self._x0(z, dq), self._P0())
+
+    def _info(self, reinit: bool) -> dict[str, Any]:
+        u = self.ukf
+        return {"P_diag": np.diag(u.P).copy(), "R": u.R.copy(), "Q": u.Q.copy(),
+                "nis": float(u.nis), "reinitialized": reinit}
+
+    def _before_update(self, info: dict) -> None:
+        """Hook for subclasses (the oracle sets R here)."""
+
+    def _start(self, z: np.ndarray, info: dict) -> tuple[np.ndarray, np.ndarray]:
+        z = np.nan_to_num(z)
+        self._reinit(z, np.zeros(self.n))
+        self._before_update(info)
+        info["ukf"] = self._info(False)
+        self._last_dq = self.ukf.x[self.n:].copy()
+        return self.ukf.x[: self.n], self.ukf.x[self.n:]
+
+    def _advance(self, z: np.ndarray, tau: np.ndarray, info: dict
+                 ) -> tuple[np.ndarray, np.ndarray]:
+        reinit = False
+        finite = bool(np.isfinite(z).all() and np.isfinite(tau).all())
+        try:
+            self.ukf.predict(tau if finite else np.zeros(self.n))
+            self._before_update(info)
+            if finite:
+                self.ukf.update(z)
+        except FilterNumericalError:
+            reinit = True
+            self.n_reinit += 1
+            self._reinit(np.nan_to_num(z), self._last_dq)
+            self._before_update(info)
+        if np.isfinite(self.ukf.x).all():
+            self._last_dq = self.ukf.x[self.n:].copy()
+        info["ukf"] = self._info(reinit)
+        return self.ukf.x[: self.n], self.ukf.x[self.n:]
+
+
+class OracleUKFObservation(UKFObservation):
+    """**Analysis only.** A fixed-Q UKF told the true current measurement-noise level.
+
+    Before every update it sets ``R = diag(info["noise_std"]**2)`` (plus
+    ``info["velocity_noise_std"]**2`` when velocities are measured), i.e. it reads the
+    environment's hidden truth.  It is the reference an adaptive filter is measured against;
+    no controller or policy result may use it.  Variances are floored at ``1e-12``.
+    """
+
+    def __init__(self, env: gym.Env, **kwargs: Any) -> None:
+        gym.utils.RecordConstructorArgs.__init__(self, **kwargs)
+        kwargs.setdefault("covariances", "fixed")
+        if kwargs["covariances"] != "fixed":
+            raise ValueError("OracleUKFObservation uses covariances='fixed' (R comes from info)")
+        super().__init__(env, **kwargs)
+
+    def _before_update(self, info: dict) -> None:
+        if "noise_std" not in info:
+            raise ValueError("OracleUKFObservation needs info['noise_std'] from the env")
+        var = [np.asarray(info["noise_std"], dtype=float) ** 2]
+        if self.measures_velocity:
+            var.append(np.asarray(info["velocity_noise_std"], dtype=float) ** 2)
+        self.ukf.R = np.diag(np.maximum(np.concatenate(var), 1e-12))
