@@ -1,0 +1,324 @@
+"""``ntsmc_gym/ArmTracking-v0``: joint-space trajectory tracking by a torque-controlled arm.
+
+The plant is PyBullet stepping the true robot (URDF plus the scenario's payload, mass scaling,
+friction and disturbances). The controller sees noisy joint measurements only.
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import pybullet as pb
+from gymnasium import spaces
+
+from ntsmc_gym.dynamics import NominalModel
+from ntsmc_gym.envs.disturbances import JointDisturbance
+from ntsmc_gym.envs.noise import MeasurementNoise
+from ntsmc_gym.envs.scenarios import ArmTrackingConfig
+from ntsmc_gym.envs.trajectories import make_reference
+from ntsmc_gym.robots import RobotSpec, load_robot
+
+
+class ArmTrackingEnv(gym.Env):
+    """Track a joint reference with a torque-controlled 6-DOF arm under hidden noise.
+
+    ## Action space
+    ``Box(-1, 1, (n,), float32)``: normalized joint torques; ``τ = clip(a, -1, 1) · τ_max``
+    with ``τ_max = robot.torque_limits`` (N·m). Held constant over the control period
+    (``physics_freq / control_freq`` physics steps).
+
+    ## Observation space
+    ``Box(low, high, (d,), float32)`` (generous bounds), laid out by ``obs_layout`` (name -> slice):
+    ``q`` measured joint positions (rad, noisy, quantized); ``dq`` measured velocities (rad/s,
+    only with ``measure_velocity=True``); ``q_ref``, ``dq_ref``, ``ddq_ref`` the reference at
+    the current time (exact). d = 4n, or 5n with velocities.
+
+    ## Reward
+    ``exp(-||q - q_ref|| / reward_error_scale) - reward_effort_weight · mean(a²)``, from the
+    true state. Bounded in (-w, 1], so surviving is never worse than terminating.
+
+    ## Episode end
+    Terminated when the state becomes non-finite or a joint leaves its limits; truncated after
+    ``episode_seconds``.
+
+    ## Info (truth, for analysis only: policies must not read it)
+    ``t`` (s), ``q``, ``dq`` (true state), ``q_ref``, ``tau`` (applied N·m), ``tau_dist``
+    (joint disturbance N·m, last physics step), ``noise_std`` (current position-noise std per
+    joint, rad), ``velocity_noise_std``, ``payload_mass``, ``link_mass_scale``.
+
+    ## Arguments
+    ``scenario`` (``nominal``, ``noise``, ``disturbance``, ``mismatch``, ``full``) and any field
+    of :class:`~ntsmc_gym.envs.scenarios.ArmTrackingConfig` as a keyword; ``render_mode``
+    ``"rgb_array"`` (TinyRenderer, headless) or ``"human"`` (PyBullet GUI).
+    """
+
+    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 30}
+
+    def __init__(
+        self,
+        scenario: str = "nominal",
+        render_mode: str | None = None,
+        config: ArmTrackingConfig | None = None,
+        **options: Any,
+    ) -> None:
+        if config is None:
+            config = ArmTrackingConfig.from_scenario(scenario, **options)
+        elif options:
+            raise ValueError(f"pass either config or keyword options, not both: {sorted(options)}")
+        config.validate()
+        if render_mode not in (None, "rgb_array", "human"):
+            raise ValueError(f"render_mode must be None, 'rgb_array' or 'human', got {render_mode!r}")
+        self.config = config
+        self.render_mode = render_mode
+        self.robot: RobotSpec = load_robot(config.robot, config.armature)
+        n = self.robot.n_joints
+        self.n_joints = n
+        e0 = np.broadcast_to(np.asarray(config.initial_error, dtype=float), (n,)).copy()
+        self._initial_error = e0
+        self.physics_freq = int(config.physics_freq)
+        self.control_freq = int(config.control_freq)
+        self.physics_dt = 1.0 / self.physics_freq
+        self.control_dt = 1.0 / self.control_freq
+        self.substeps = self.physics_freq // self.control_freq
+        self.max_steps = int(round(config.episode_seconds * self.control_freq))
+
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(n,), dtype=np.float32)
+        names = ["q"] + (["dq"] if config.measure_velocity else []) + ["q_ref", "dq_ref", "ddq_ref"]
+        self.obs_layout = {name: slice(i * n, (i + 1) * n) for i, name in enumerate(names)}
+        # Generous finite bounds (positions ±1 rad beyond the limits, velocities ±1e3 rad/s,
+        # accelerations ±1e5 rad/s²): documentation for learners, never a clip.
+        lo_q = self.robot.joint_limits[:, 0] - 1.0
+        hi_q = self.robot.joint_limits[:, 1] + 1.0
+        bounds = {"q": (lo_q, hi_q), "dq": (-1e3, 1e3), "q_ref": (lo_q, hi_q),
+                  "dq_ref": (-1e3, 1e3), "ddq_ref": (-1e5, 1e5)}
+        low = np.concatenate([np.broadcast_to(bounds[k][0], (n,)) for k in names])
+        high = np.concatenate([np.broadcast_to(bounds[k][1], (n,)) for k in names])
+        self.observation_space = spaces.Box(
+            low.astype(np.float32), high.astype(np.float32), dtype=np.float32
+        )
+
+        self._noise_cfg = config.noise()
+        self._dist_cfg = config.disturbance()
+        self._traj_cfg = config.trajectory_config()
+        self._tau_max = self.robot.torque_limits.astype(float)
+        self._lo = self.robot.joint_limits[:, 0]
+        self._hi = self.robot.joint_limits[:, 1]
+        self._viscous = config.viscous_friction * self._tau_max
+        self._coulomb = config.coulomb_friction * self._tau_max
+        self._ee_force = np.asarray(self._dist_cfg.ee_force, dtype=float)
+        self._has_ee_force = bool(np.any(self._ee_force != 0.0))
+        self._nominal: NominalModel | None = None
+
+        self._client = -1
+        if render_mode == "human" and os.name == "posix" and not os.environ.get("DISPLAY"):
+            raise RuntimeError(
+                "render_mode='human' opens the PyBullet GUI and needs a display (DISPLAY is "
+                "unset); use render_mode='rgb_array' on a headless machine"
+            )
+        self._client = pb.connect(pb.GUI if render_mode == "human" else pb.DIRECT)
+        if self._client < 0:
+            raise RuntimeError("could not connect to PyBullet")
+        self._body = -1
+        self._joint_ids: list[int] = []
+        self._tool_id = -1
+        self._episode_ready = False
+        self.np_random  # noqa: B018 - create the default generator
+
+    # ------------------------------------------------------------------ public helpers
+    def nominal_model(self) -> NominalModel:
+        """The designer's model: Pinocchio from the URDF without the scenario's changes."""
+        if self._nominal is None:
+            self._nominal = NominalModel(self.robot.urdf_path, integration_dt=self.physics_dt)
+        return self._nominal
+
+    def action_to_torque(self, action: np.ndarray) -> np.ndarray:
+        """Normalized action(s) (..., n) -> applied joint torques, N·m (clipped)."""
+        return np.clip(np.asarray(action, dtype=float), -1.0, 1.0) * self._tau_max
+
+    # ------------------------------------------------------------------ simulation set-up
+    def _build_plant(self, rng: np.random.Generator) -> None:
+        c = self._client
+        pb.resetSimulation(physicsClientId=c)
+        pb.setGravity(0.0, 0.0, -9.81, physicsClientId=c)
+        pb.setTimeStep(self.physics_dt, physicsClientId=c)
+        pb.setPhysicsEngineParameter(numSubSteps=0, deterministicOverlappingPairs=1,
+                                     physicsClientId=c)
+        self._body = pb.loadURDF(
+            self.robot.urdf_path,
+            useFixedBase=True,
+            flags=pb.URDF_USE_INERTIA_FROM_FILE,
+            physicsClientId=c,
+        )
+        by_name = {}
+        for j in range(pb.getNumJoints(self._body, physicsClientId=c)):
+            info = pb.getJointInfo(self._body, j, physicsClientId=c)
+            by_name[info[1].decode()] = j
+            if info[12].decode() == self.robot.tool_link:
+                self._tool_id = j
+        self._joint_ids = [by_name[name] for name in self.robot.joint_names]
+        for link in range(-1, pb.getNumJoints(self._body, physicsClientId=c)):
+            pb.changeDynamics(self._body, link, linearDamping=0.0, angularDamping=0.0,
+                              jointDamping=0.0, physicsClientId=c)
+        # Plant-only mismatch: mass scaling and payload, drawn per episode.
+        self._mass_scale = float(rng.uniform(*self.config.link_mass_scale))
+        if self._mass_scale != 1.0:
+            for link in self._joint_ids:
+                mass, _, inertia = pb.getDynamicsInfo(self._body, link, physicsClientId=c)[:3]
+                pb.changeDynamics(self._body, link, mass=mass * self._mass_scale,
+                                  localInertiaDiagonal=[i * self._mass_scale for i in inertia],
+                                  physicsClientId=c)
+        if self.config.payload_mass > 0.0 and self._tool_id >= 0:
+            m = self.config.payload_mass
+            i_sphere = 0.4 * m * 0.04**2  # solid sphere of radius 4 cm
+            pb.changeDynamics(self._body, self._tool_id, mass=m,
+                              localInertiaDiagonal=[i_sphere] * 3, physicsClientId=c)
+        # Default velocity motors off; Coulomb friction as a velocity motor with target 0 and
+        # the friction torque as its force bound (stiction without a stiff explicit law).
+        pb.setJointMotorControlArray(
+            self._body, self._joint_ids, pb.VELOCITY_CONTROL,
+            targetVelocities=[0.0] * self.n_joints, forces=self._coulomb.tolist(),
+            physicsClientId=c,
+        )
+
+    # ------------------------------------------------------------------ gym API
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        streams = self.np_random.integers(0, 2**63 - 1, size=4)
+        rng_traj, rng_noise, rng_dist, rng_plant = (np.random.default_rng(int(s)) for s in streams)
+        self._build_plant(rng_plant)
+        self._reference = make_reference(self._traj_cfg, self.robot.home, self.robot.joint_limits,
+                                         rng_traj)
+        self._noise = MeasurementNoise(self._noise_cfg, self.n_joints, rng_noise)
+        self._disturbance = JointDisturbance(self._dist_cfg, self._tau_max, self.physics_dt,
+                                             rng_dist)
+        q_d, dq_d, _ = self._reference(0.0)
+        signs = rng_traj.choice([-1.0, 1.0], size=self.n_joints)
+        q0 = np.clip(q_d + signs * self._initial_error, self._lo + 1e-3, self._hi - 1e-3)
+        for jid, qi, vi in zip(self._joint_ids, q0, dq_d):
+            pb.resetJointState(self._body, jid, float(qi), float(vi), physicsClientId=self._client)
+        self._q = q0.astype(float)
+        self._dq = np.array(dq_d, dtype=float)
+        self._t = 0.0
+        self._steps = 0
+        self._tau = np.zeros(self.n_joints)
+        self._tau_dist = np.zeros(self.n_joints)
+        self._episode_ready = True
+        obs, info = self._observe()
+        return obs, info
+
+    def step(self, action):
+        if not self._episode_ready:
+            raise RuntimeError("call reset() before step()")
+        a = np.asarray(action, dtype=float)
+        if a.shape != (self.n_joints,):
+            raise ValueError(f"action must have shape ({self.n_joints},), got {a.shape}")
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"action must be finite, got {a.tolist()}")
+        a = np.clip(a, -1.0, 1.0)
+        tau_cmd = a * self._tau_max
+        c, body, ids = self._client, self._body, self._joint_ids
+        finite = True
+        for _ in range(self.substeps):
+            tau_d = self._disturbance(self._t)
+            tau = tau_cmd + tau_d
+            if self._viscous.any():
+                tau = tau - self._viscous * self._dq
+            pb.setJointMotorControlArray(body, ids, pb.TORQUE_CONTROL, forces=tau,
+                                         physicsClientId=c)
+            if self._has_ee_force and self._t >= self._dist_cfg.ee_force_time:
+                pos = pb.getLinkState(body, self._tool_id, physicsClientId=c)[0]
+                pb.applyExternalForce(body, self._tool_id, self._ee_force, pos, pb.WORLD_FRAME,
+                                      physicsClientId=c)
+            pb.stepSimulation(physicsClientId=c)
+            states = pb.getJointStates(body, ids, physicsClientId=c)
+            self._q = np.array([s[0] for s in states])
+            self._dq = np.array([s[1] for s in states])
+            self._t += self.physics_dt
+            if not (np.isfinite(self._q).all() and np.isfinite(self._dq).all()):
+                finite = False
+                break
+        self._steps += 1
+        self._tau = tau_cmd
+        self._tau_dist = tau_d
+        obs, info = self._observe()
+        e = self._q - info["q_ref"]
+        if finite:
+            out_of_limits = bool(np.any(self._q < self._lo) or np.any(self._q > self._hi))
+            reward = float(np.exp(-np.linalg.norm(e) / self.config.reward_error_scale)
+                           - self.config.reward_effort_weight * np.mean(a * a))
+        else:
+            out_of_limits = False
+            reward = -1.0
+            obs = np.nan_to_num(obs, nan=0.0, posinf=0.0, neginf=0.0)
+        terminated = (not finite) or out_of_limits
+        truncated = (not terminated) and self._steps >= self.max_steps
+        if terminated:
+            info["termination"] = "non_finite" if not finite else "joint_limit"
+            self._episode_ready = False
+        if truncated:
+            self._episode_ready = False
+        return obs, reward, terminated, truncated, info
+
+    def _observe(self) -> tuple[np.ndarray, dict]:
+        t = self._t
+        q_d, dq_d, ddq_d = self._reference(t)
+        z_q, std = self._noise.measure_position(self._q, t)
+        parts = [z_q]
+        vstd = None
+        if self.config.measure_velocity:
+            z_dq, vstd = self._noise.measure_velocity(self._dq, t)
+            parts.append(z_dq)
+        parts += [q_d, dq_d, ddq_d]
+        obs = np.concatenate(parts).astype(np.float32)
+        info = {
+            "t": t,
+            "q": self._q.copy(),
+            "dq": self._dq.copy(),
+            "q_ref": np.asarray(q_d, dtype=float),
+            "dq_ref": np.asarray(dq_d, dtype=float),
+            "tau": self._tau.copy(),
+            "tau_dist": np.array(self._tau_dist, dtype=float),
+            "noise_std": std,
+            "velocity_noise_std": vstd if vstd is not None else np.zeros(self.n_joints),
+            "payload_mass": self.config.payload_mass,
+            "link_mass_scale": self._mass_scale,
+        }
+        return obs, info
+
+    # ------------------------------------------------------------------ rendering / cleanup
+    def render(self):
+        if self.render_mode is None:
+            gym.logger.warn("render() called without render_mode; pass render_mode='rgb_array'")
+            return None
+        if self.render_mode == "human":
+            return None
+        width, height = 320, 240
+        view = pb.computeViewMatrixFromYawPitchRoll(
+            cameraTargetPosition=[0.0, 0.0, 0.3], distance=1.8, yaw=45.0, pitch=-25.0, roll=0.0,
+            upAxisIndex=2, physicsClientId=self._client,
+        )
+        proj = pb.computeProjectionMatrixFOV(fov=60.0, aspect=width / height, nearVal=0.05,
+                                             farVal=10.0, physicsClientId=self._client)
+        _, _, rgba, _, _ = pb.getCameraImage(width, height, view, proj,
+                                             renderer=pb.ER_TINY_RENDERER,
+                                             physicsClientId=self._client)
+        img = np.asarray(rgba, dtype=np.uint8).reshape(height, width, 4)
+        return np.ascontiguousarray(img[:, :, :3])
+
+    def close(self) -> None:
+        if self._client >= 0:
+            try:
+                pb.disconnect(physicsClientId=self._client)
+            except pb.error:
+                pass
+            self._client = -1
+        self._episode_ready = False
+
+    def __del__(self) -> None:  # pragma: no cover - safety net
+        try:
+            self.close()
+        except Exception:
+            pass

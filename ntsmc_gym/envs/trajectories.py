@@ -1,0 +1,133 @@
+"""Reference trajectories ``t -> (q_d, dq_d, ddq_d)`` (rad, rad/s, rad/s²), each shape (n,).
+
+Built per episode from the environment's random generator, always inside the joint limits
+(minus a margin) so that a perfect tracker never terminates an episode.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+Reference = Callable[[float], tuple[np.ndarray, np.ndarray, np.ndarray]]
+
+
+@dataclass
+class SineReference:
+    """``q_d = c + A sin(2π f t + φ)`` per joint."""
+
+    center: np.ndarray
+    amplitude: np.ndarray
+    frequency: np.ndarray  # Hz
+    phase: np.ndarray
+
+    def __call__(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        w = 2.0 * np.pi * self.frequency
+        arg = w * t + self.phase
+        s, c = np.sin(arg), np.cos(arg)
+        return (
+            self.center + self.amplitude * s,
+            self.amplitude * w * c,
+            -self.amplitude * w * w * s,
+        )
+
+
+@dataclass
+class MultiSineReference:
+    """Sum of sines per joint: arrays of shape (n, k)."""
+
+    center: np.ndarray
+    amplitude: np.ndarray
+    frequency: np.ndarray
+    phase: np.ndarray
+
+    def __call__(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        w = 2.0 * np.pi * self.frequency
+        arg = w * t + self.phase
+        s, c = np.sin(arg), np.cos(arg)
+        return (
+            self.center + (self.amplitude * s).sum(axis=1),
+            (self.amplitude * w * c).sum(axis=1),
+            (-self.amplitude * w * w * s).sum(axis=1),
+        )
+
+
+@dataclass
+class MinJerkReference:
+    """Rest-to-rest minimum-jerk (quintic) segments through via points ``(k+1, n)``,
+    each lasting ``segment_seconds``; holds the last point afterwards."""
+
+    via_points: np.ndarray
+    segment_seconds: float
+
+    def __call__(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        k = self.via_points.shape[0] - 1
+        seg = min(int(t // self.segment_seconds), k)
+        if seg >= k:
+            n = self.via_points.shape[1]
+            return self.via_points[-1].copy(), np.zeros(n), np.zeros(n)
+        T = self.segment_seconds
+        tau = (t - seg * T) / T
+        start, delta = self.via_points[seg], self.via_points[seg + 1] - self.via_points[seg]
+        s = 10 * tau**3 - 15 * tau**4 + 6 * tau**5
+        ds = (30 * tau**2 - 60 * tau**3 + 30 * tau**4) / T
+        dds = (60 * tau - 180 * tau**2 + 120 * tau**3) / T**2
+        return start + delta * s, delta * ds, delta * dds
+
+
+@dataclass(frozen=True)
+class TrajectoryConfig:
+    """How references are drawn each episode.
+
+    Attributes:
+        kind: ``"sine"``, ``"multisine"``, ``"minjerk"``, or a callable ``t -> (q_d, dq_d, ddq_d)``.
+        amplitude: (lo, hi) range of the per-joint amplitude, rad (clipped to the limits).
+        frequency: (lo, hi) range of the per-joint frequency, Hz.
+        margin: distance kept from the joint limits, rad.
+        n_components: sines per joint for ``multisine``.
+        n_via: via points for ``minjerk``; segment_seconds: duration of each segment, s.
+    """
+
+    kind: str | Reference = "sine"
+    amplitude: tuple[float, float] = (0.2, 0.5)
+    frequency: tuple[float, float] = (0.1, 0.4)
+    margin: float = 0.15
+    n_components: int = 3
+    n_via: int = 4
+    segment_seconds: float = 1.5
+
+
+def make_reference(
+    config: TrajectoryConfig,
+    home: np.ndarray,
+    limits: np.ndarray,
+    rng: np.random.Generator,
+) -> Reference:
+    """Draw one episode's reference around ``home`` (n,) inside ``limits`` (n, 2)."""
+    if callable(config.kind):
+        return config.kind
+    n = home.shape[0]
+    lo, hi = limits[:, 0] + config.margin, limits[:, 1] - config.margin
+    room = np.maximum(np.minimum(home - lo, hi - home), 0.0)
+    if config.kind == "sine":
+        amp = np.minimum(rng.uniform(*config.amplitude, size=n), room)
+        freq = rng.uniform(*config.frequency, size=n)
+        phase = rng.uniform(0.0, 2 * np.pi, size=n)
+        return SineReference(home.copy(), amp, freq, phase)
+    if config.kind == "multisine":
+        k = config.n_components
+        amp = rng.uniform(*config.amplitude, size=(n, k)) / k
+        amp *= np.minimum(1.0, room / np.maximum(amp.sum(axis=1), 1e-12))[:, None]
+        freq = rng.uniform(*config.frequency, size=(n, k)) * np.arange(1, k + 1)
+        phase = rng.uniform(0.0, 2 * np.pi, size=(n, k))
+        return MultiSineReference(home.copy(), amp, freq, phase)
+    if config.kind == "minjerk":
+        span = np.minimum(config.amplitude[1], room)
+        offsets = rng.uniform(-1.0, 1.0, size=(config.n_via, n)) * span
+        via = np.vstack([home, home + offsets])
+        return MinJerkReference(via, config.segment_seconds)
+    raise ValueError(
+        f"unknown trajectory {config.kind!r}: expected 'sine', 'multisine', 'minjerk' or a callable"
+    )
