@@ -85,16 +85,16 @@ class NominalModel:
     def bias(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
         """Bias forces ``C(q, q̇) q̇ + G(q)``, N·m."""
         single, (qb, dqb) = self._as_batch(q, dq)
-        out = np.array(
-            [pin.nonLinearEffects(self.model, self.data, qk, vk) for qk, vk in zip(qb, dqb)]
-        )
+        m, d = self.model, self.data
+        out = np.array([pin.nonLinearEffects(m, d, qk, vk) for qk, vk in zip(qb, dqb, strict=True)])
         return out[0] if single else out
 
     def inverse_dynamics(self, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray) -> np.ndarray:
         """``τ = M q̈ + C q̇ + G`` (recursive Newton-Euler), N·m."""
         single, (qb, dqb, ab) = self._as_batch(q, dq, ddq)
+        m, d = self.model, self.data
         out = np.array(
-            [pin.rnea(self.model, self.data, qk, vk, ak) for qk, vk, ak in zip(qb, dqb, ab)]
+            [pin.rnea(m, d, qk, vk, ak) for qk, vk, ak in zip(qb, dqb, ab, strict=True)]
         )
         return out[0] if single else out
 

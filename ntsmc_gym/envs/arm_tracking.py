@@ -70,7 +70,9 @@ class ArmTrackingEnv(gym.Env):
             raise ValueError(f"pass either config or keyword options, not both: {sorted(options)}")
         config.validate()
         if render_mode not in (None, "rgb_array", "human"):
-            raise ValueError(f"render_mode must be None, 'rgb_array' or 'human', got {render_mode!r}")
+            raise ValueError(
+                f"render_mode must be None, 'rgb_array' or 'human', got {render_mode!r}"
+            )
         self.config = config
         self.render_mode = render_mode
         self.robot: RobotSpec = load_robot(config.robot, config.armature)
@@ -197,7 +199,7 @@ class ArmTrackingEnv(gym.Env):
         q_d, dq_d, _ = self._reference(0.0)
         signs = rng_traj.choice([-1.0, 1.0], size=self.n_joints)
         q0 = np.clip(q_d + signs * self._initial_error, self._lo + 1e-3, self._hi - 1e-3)
-        for jid, qi, vi in zip(self._joint_ids, q0, dq_d):
+        for jid, qi, vi in zip(self._joint_ids, q0, dq_d, strict=True):
             pb.resetJointState(self._body, jid, float(qi), float(vi), physicsClientId=self._client)
         self._q = q0.astype(float)
         self._dq = np.array(dq_d, dtype=float)

@@ -132,7 +132,8 @@ class ArmTrackingConfig:
             )
         if not (np.isfinite(self.episode_seconds) and self.episode_seconds > 0):
             raise ValueError(f"episode_seconds must be positive, got {self.episode_seconds!r}")
-        if not callable(self.trajectory) and self.trajectory not in ("sine", "multisine", "minjerk"):
+        kinds = ("sine", "multisine", "minjerk")
+        if not callable(self.trajectory) and self.trajectory not in kinds:
             raise ValueError(
                 f"unknown trajectory {self.trajectory!r}: expected 'sine', 'multisine', "
                 "'minjerk' or a callable t -> (q_d, dq_d, ddq_d)"

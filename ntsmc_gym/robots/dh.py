@@ -139,9 +139,10 @@ def urdf_from_dh(robot: DHRobot, armature: bool = False) -> str:
 
     With ``armature=True`` the reflected rotor inertia of joint ``i`` is added to link ``i``'s
     inertia about the joint axis (and, where needed, the least transverse inertia that keeps
-    the tensor physical, see :func:`physical_inertia`). PyBullet has no rotor model, so this lumps the rotor with its
-    link: exact for the diagonal term of joint ``i``, approximate for the coupling it adds to the
-    joints upstream. Plant and nominal model read the same file, so they still agree exactly.
+    the tensor physical, see :func:`physical_inertia`). PyBullet has no rotor model, so this
+    lumps the rotor with its link: exact for the diagonal term of joint ``i``, approximate for
+    the coupling it adds to the joints upstream. Plant and nominal model read the same file,
+    so they still agree exactly.
     """
     parts = [f'<?xml version="1.0"?>\n<robot name="{robot.name}">\n']
     parts.append(
