@@ -6,6 +6,7 @@ friction and disturbances). The controller sees noisy joint measurements only.
 
 from __future__ import annotations
 
+import math
 import os
 from typing import Any
 
@@ -18,7 +19,7 @@ from ntsmc_gym.dynamics import NominalModel
 from ntsmc_gym.envs.disturbances import JointDisturbance
 from ntsmc_gym.envs.noise import MeasurementNoise
 from ntsmc_gym.envs.scenarios import ArmTrackingConfig
-from ntsmc_gym.envs.trajectories import make_reference
+from ntsmc_gym.envs.trajectories import make_reference, sample_reference
 from ntsmc_gym.robots import RobotSpec, load_robot
 
 
@@ -113,6 +114,7 @@ class ArmTrackingEnv(gym.Env):
         self._ee_force = np.asarray(self._dist_cfg.ee_force, dtype=float)
         self._has_ee_force = bool(np.any(self._ee_force != 0.0))
         self._nominal: NominalModel | None = None
+        self._zero = np.zeros(n)
 
         self._client = -1
         if render_mode == "human" and os.name == "posix" and not os.environ.get("DISPLAY"):
@@ -185,6 +187,25 @@ class ArmTrackingEnv(gym.Env):
             physicsClientId=c,
         )
 
+    # ------------------------------------------------------------------ precomputed signals
+    # Reference, measurement noise and disturbances do not depend on the actions, so they are
+    # drawn in blocks of ``_BLOCK`` steps (vectorized), which keeps ``step`` lean. Streams are
+    # independent: changing the noise does not change the reference of a seed.
+    _BLOCK = 1024
+
+    def _fill_control_block(self, k0: int) -> None:
+        times = (k0 + np.arange(self._BLOCK)) * self.control_dt
+        self._ref = sample_reference(self._reference, times)
+        self._zq_noise, self._zq_std = self._noise.position_block(times)
+        if self.config.measure_velocity:
+            self._zdq_noise, self._zdq_std = self._noise.velocity_block(times)
+        self._cblock = k0
+
+    def _fill_physics_block(self, j0: int) -> None:
+        times = (j0 + np.arange(self._BLOCK * self.substeps)) * self.physics_dt
+        self._dist = self._disturbance.block(times)
+        self._pblock = j0
+
     # ------------------------------------------------------------------ gym API
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
@@ -196,20 +217,21 @@ class ArmTrackingEnv(gym.Env):
         self._noise = MeasurementNoise(self._noise_cfg, self.n_joints, rng_noise)
         self._disturbance = JointDisturbance(self._dist_cfg, self._tau_max, self.physics_dt,
                                              rng_dist)
-        q_d, dq_d, _ = self._reference(0.0)
+        self._fill_control_block(0)
+        self._fill_physics_block(0)
+        q_d, dq_d = self._ref[0][0], self._ref[1][0]
         signs = rng_traj.choice([-1.0, 1.0], size=self.n_joints)
         q0 = np.clip(q_d + signs * self._initial_error, self._lo + 1e-3, self._hi - 1e-3)
         for jid, qi, vi in zip(self._joint_ids, q0, dq_d, strict=True):
             pb.resetJointState(self._body, jid, float(qi), float(vi), physicsClientId=self._client)
         self._q = q0.astype(float)
         self._dq = np.array(dq_d, dtype=float)
-        self._t = 0.0
         self._steps = 0
+        self._pstep = 0
         self._tau = np.zeros(self.n_joints)
         self._tau_dist = np.zeros(self.n_joints)
         self._episode_ready = True
-        obs, info = self._observe()
-        return obs, info
+        return self._observe()
 
     def step(self, action):
         if not self._episode_ready:
@@ -217,20 +239,25 @@ class ArmTrackingEnv(gym.Env):
         a = np.asarray(action, dtype=float)
         if a.shape != (self.n_joints,):
             raise ValueError(f"action must have shape ({self.n_joints},), got {a.shape}")
-        if not np.all(np.isfinite(a)):
+        if not np.isfinite(a).all():
             raise ValueError(f"action must be finite, got {a.tolist()}")
-        a = np.clip(a, -1.0, 1.0)
+        a = np.minimum(np.maximum(a, -1.0), 1.0)
         tau_cmd = a * self._tau_max
         c, body, ids = self._client, self._body, self._joint_ids
-        finite = True
+        viscous = self._viscous if self._viscous.any() else None
+        ee_force = self._has_ee_force
+        torque_mode = pb.TORQUE_CONTROL
         for _ in range(self.substeps):
-            tau_d = self._disturbance(self._t)
+            j = self._pstep - self._pblock
+            if j >= self._dist.shape[0]:
+                self._fill_physics_block(self._pstep)
+                j = 0
+            tau_d = self._dist[j]
             tau = tau_cmd + tau_d
-            if self._viscous.any():
-                tau = tau - self._viscous * self._dq
-            pb.setJointMotorControlArray(body, ids, pb.TORQUE_CONTROL, forces=tau,
-                                         physicsClientId=c)
-            if self._has_ee_force and self._t >= self._dist_cfg.ee_force_time:
+            if viscous is not None:
+                tau -= viscous * self._dq
+            pb.setJointMotorControlArray(body, ids, torque_mode, forces=tau, physicsClientId=c)
+            if ee_force and self._pstep * self.physics_dt >= self._dist_cfg.ee_force_time:
                 pos = pb.getLinkState(body, self._tool_id, physicsClientId=c)[0]
                 pb.applyExternalForce(body, self._tool_id, self._ee_force, pos, pb.WORLD_FRAME,
                                       physicsClientId=c)
@@ -238,19 +265,20 @@ class ArmTrackingEnv(gym.Env):
             states = pb.getJointStates(body, ids, physicsClientId=c)
             self._q = np.array([s[0] for s in states])
             self._dq = np.array([s[1] for s in states])
-            self._t += self.physics_dt
-            if not (np.isfinite(self._q).all() and np.isfinite(self._dq).all()):
-                finite = False
-                break
+            self._pstep += 1
         self._steps += 1
         self._tau = tau_cmd
         self._tau_dist = tau_d
         obs, info = self._observe()
-        e = self._q - info["q_ref"]
+        # NaN fails every comparison, so one test covers the limits and finiteness of q.
+        inside = bool(((self._q >= self._lo) & (self._q <= self._hi)).all())
+        finite = inside or bool(np.isfinite(self._q).all())
+        finite = finite and math.isfinite(float(self._dq @ self._dq))
         if finite:
-            out_of_limits = bool(np.any(self._q < self._lo) or np.any(self._q > self._hi))
-            reward = float(np.exp(-np.linalg.norm(e) / self.config.reward_error_scale)
-                           - self.config.reward_effort_weight * np.mean(a * a))
+            out_of_limits = not inside
+            e = self._q - info["q_ref"]
+            reward = (math.exp(-math.sqrt(float(e @ e)) / self.config.reward_error_scale)
+                      - self.config.reward_effort_weight * float(a @ a) / self.n_joints)
         else:
             out_of_limits = False
             reward = -1.0
@@ -259,32 +287,39 @@ class ArmTrackingEnv(gym.Env):
         truncated = (not terminated) and self._steps >= self.max_steps
         if terminated:
             info["termination"] = "non_finite" if not finite else "joint_limit"
-            self._episode_ready = False
-        if truncated:
+        if terminated or truncated:
             self._episode_ready = False
         return obs, reward, terminated, truncated, info
 
     def _observe(self) -> tuple[np.ndarray, dict]:
-        t = self._t
-        q_d, dq_d, ddq_d = self._reference(t)
-        z_q, std = self._noise.measure_position(self._q, t)
-        parts = [z_q]
-        vstd = None
+        k = self._steps - self._cblock
+        if k >= self._BLOCK:
+            self._fill_control_block(self._steps)
+            k = 0
+        q_ref, dq_ref, ddq_ref = self._ref[0][k], self._ref[1][k], self._ref[2][k]
+        n = self.n_joints
+        obs = np.empty(self.observation_space.shape[0], dtype=np.float32)
+        obs[:n] = self._noise.quantize(self._q + self._zq_noise[k])
+        i = n
         if self.config.measure_velocity:
-            z_dq, vstd = self._noise.measure_velocity(self._dq, t)
-            parts.append(z_dq)
-        parts += [q_d, dq_d, ddq_d]
-        obs = np.concatenate(parts).astype(np.float32)
+            obs[n:2 * n] = self._dq + self._zdq_noise[k]
+            vstd = self._zdq_std[k]
+            i = 2 * n
+        else:
+            vstd = np.zeros(n)
+        obs[i:i + n] = q_ref
+        obs[i + n:i + 2 * n] = dq_ref
+        obs[i + 2 * n:] = ddq_ref
         info = {
-            "t": t,
-            "q": self._q.copy(),
-            "dq": self._dq.copy(),
-            "q_ref": np.asarray(q_d, dtype=float),
-            "dq_ref": np.asarray(dq_d, dtype=float),
-            "tau": self._tau.copy(),
-            "tau_dist": np.array(self._tau_dist, dtype=float),
-            "noise_std": std,
-            "velocity_noise_std": vstd if vstd is not None else np.zeros(self.n_joints),
+            "t": self._steps * self.control_dt,
+            "q": self._q,
+            "dq": self._dq,
+            "q_ref": q_ref,
+            "dq_ref": dq_ref,
+            "tau": self._tau,
+            "tau_dist": self._tau_dist,
+            "noise_std": self._zq_std[k],
+            "velocity_noise_std": vstd,
             "payload_mass": self.config.payload_mass,
             "link_mass_scale": self._mass_scale,
         }

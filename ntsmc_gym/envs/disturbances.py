@@ -10,6 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.signal import lfilter
 
 
 @dataclass(frozen=True)
@@ -66,17 +67,21 @@ class JointDisturbance:
         self.ou = self.ou_std * rng.standard_normal(n) if config.ou_std > 0 else np.zeros(n)
         self.zero = np.zeros(n)
 
-    def __call__(self, t: float) -> np.ndarray:
-        """Disturbance torque (n,) N·m at time ``t``; advances the random part by one step."""
+    def block(self, times: np.ndarray) -> np.ndarray:
+        """Disturbance torques (k, n) N·m at consecutive physics-step times (k,) s; the random
+        part continues from the previous block."""
         c = self.config
+        times = np.asarray(times, dtype=float)
+        k, n = times.shape[0], self.zero.shape[0]
         if not c.active:
-            return self.zero
-        tau = self.sine_amp * np.sin(self.sine_w * t + self.sine_phase)
-        if c.step_amplitude > 0 and t >= c.step_time:
-            tau = tau + self.step
+            return np.zeros((k, n))
+        tau = self.sine_amp * np.sin(self.sine_w * times[:, None] + self.sine_phase)
+        if c.step_amplitude > 0:
+            tau = tau + (times[:, None] >= c.step_time) * self.step
         if c.ou_std > 0:
-            self.ou = self._ou_decay * self.ou + self._ou_kick * self.rng.standard_normal(
-                self.ou.shape[0]
-            )
-            tau = tau + self.ou
+            kicks = self._ou_kick * self.rng.standard_normal((k, n))
+            ou = lfilter([1.0], [1.0, -self._ou_decay], kicks, axis=0,
+                         zi=(self._ou_decay * self.ou)[None, :])[0]
+            self.ou = ou[-1].copy()
+            tau = tau + ou
         return tau

@@ -62,34 +62,36 @@ class MeasurementNoise:
         self.drift_phase = rng.uniform(0.0, 2 * np.pi, size=n)
         self._scale_t = np.sqrt((config.dof - 2.0) / config.dof) if config.dof > 2 else 1.0
 
-    def level(self, t: float) -> np.ndarray:
-        """Relative level (n,) at time ``t`` (1 without drift)."""
+    def level(self, times: np.ndarray) -> np.ndarray:
+        """Relative noise level (k, n) at times (k,) s (ones without drift)."""
         c = self.config
+        times = np.asarray(times, dtype=float)[:, None]
         if c.drift == 0.0:
-            return np.ones_like(self.base_std)
-        return 1.0 + c.drift * np.sin(2 * np.pi * t / c.drift_period + self.drift_phase)
+            return np.ones((times.shape[0], self.base_std.shape[0]))
+        return 1.0 + c.drift * np.sin(2 * np.pi * times / c.drift_period + self.drift_phase)
 
     def _sample(self, std: np.ndarray) -> np.ndarray:
         c = self.config
-        n = std.shape[0]
         if c.distribution == "student_t":
-            e = self.rng.standard_t(c.dof, size=n) * self._scale_t
+            e = self.rng.standard_t(c.dof, size=std.shape) * self._scale_t
         else:
-            e = self.rng.standard_normal(n)
+            e = self.rng.standard_normal(std.shape)
         e = e * std
         if c.outlier_prob > 0.0:
-            hit = self.rng.random(n) < c.outlier_prob
-            e = e + hit * self.rng.standard_normal(n) * c.outlier_scale * std
+            hit = self.rng.random(std.shape) < c.outlier_prob
+            e = e + hit * self.rng.standard_normal(std.shape) * c.outlier_scale * std
         return e
 
-    def measure_position(self, q: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray]:
-        """Noisy, quantized position measurement and the true current std (n,)."""
-        std = self.base_std * self.level(t)
-        z = q + self._sample(std)
-        if self.config.quantization > 0.0:
-            z = np.round(z / self.config.quantization) * self.config.quantization
-        return z, std
+    def position_block(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Additive position noise (k, n) rad for the measurements at ``times`` (k,), and the
+        true std (k, n) at those times. Quantization is applied by :meth:`quantize`."""
+        std = self.base_std * self.level(times)
+        return self._sample(std), std
 
-    def measure_velocity(self, dq: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray]:
-        std = self.base_velocity_std * self.level(t)
-        return dq + self._sample(std), std
+    def velocity_block(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        std = self.base_velocity_std * self.level(times)
+        return self._sample(std), std
+
+    def quantize(self, z: np.ndarray) -> np.ndarray:
+        step = self.config.quantization
+        return np.rint(z / step) * step if step > 0.0 else z

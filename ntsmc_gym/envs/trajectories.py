@@ -1,5 +1,8 @@
 """Reference trajectories ``t -> (q_d, dq_d, ddq_d)`` (rad, rad/s, rad/s²), each shape (n,).
 
+``sample(times)`` evaluates a whole block of times at once, (k,) -> three (k, n) arrays; the
+environment uses it to precompute the reference of the coming control steps.
+
 Built per episode from the environment's random generator, always inside the joint limits
 (minus a margin) so that a perfect tracker never terminates an episode.
 """
@@ -33,6 +36,9 @@ class SineReference:
             -self.amplitude * w * w * s,
         )
 
+    def sample(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        return self(np.asarray(times, dtype=float)[:, None])
+
 
 @dataclass
 class MultiSineReference:
@@ -51,6 +57,17 @@ class MultiSineReference:
             self.center + (self.amplitude * s).sum(axis=1),
             (self.amplitude * w * c).sum(axis=1),
             (-self.amplitude * w * w * s).sum(axis=1),
+        )
+
+    def sample(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        t = np.asarray(times, dtype=float)[:, None, None]
+        w = 2.0 * np.pi * self.frequency
+        arg = w * t + self.phase
+        s, c = np.sin(arg), np.cos(arg)
+        return (
+            self.center + (self.amplitude * s).sum(axis=2),
+            (self.amplitude * w * c).sum(axis=2),
+            (-self.amplitude * w * w * s).sum(axis=2),
         )
 
 
@@ -75,6 +92,24 @@ class MinJerkReference:
         ds = (30 * tau**2 - 60 * tau**3 + 30 * tau**4) / T
         dds = (60 * tau - 180 * tau**2 + 120 * tau**3) / T**2
         return start + delta * s, delta * ds, delta * dds
+
+    def sample(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        out = [self(float(t)) for t in np.asarray(times, dtype=float)]
+        return tuple(np.array([o[i] for o in out]) for i in range(3))
+
+
+def sample_reference(
+    reference: Reference, times: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Evaluate any reference on a block of times: (k,) -> (q_d, dq_d, ddq_d), each (k, n)."""
+    if hasattr(reference, "sample"):
+        return reference.sample(times)
+    out = []
+    for t in np.asarray(times, dtype=float):
+        q, dq, ddq = reference(float(t))
+        out.append((np.asarray(q, dtype=float), np.asarray(dq, dtype=float),
+                    np.asarray(ddq, dtype=float)))
+    return tuple(np.array([o[i] for o in out]) for i in range(3))
 
 
 @dataclass(frozen=True)

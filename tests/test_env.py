@@ -1,0 +1,265 @@
+"""The arm environment: API conformance, determinism, plant/model agreement, errors, leaks."""
+
+from __future__ import annotations
+
+import gc
+
+import gymnasium as gym
+import numpy as np
+import pybullet as pb
+import pytest
+from gymnasium.utils.env_checker import check_env
+from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+import ntsmc_gym
+from ntsmc_gym.envs import SCENARIOS
+from ntsmc_gym.robots import load_robot, write_builtin_assets
+
+
+@pytest.mark.parametrize("robot", ["puma560", "ur5"])
+@pytest.mark.parametrize("scenario", list(SCENARIOS))
+def test_check_env_every_scenario(make_env, robot, scenario):
+    env = make_env(robot=robot, scenario=scenario, episode_seconds=0.2)
+    check_env(env.unwrapped, skip_render_check=True)
+    sb3_check_env(env.unwrapped, warn=False)
+
+
+def _rollout(env, seed, steps=300):
+    obs, info = env.reset(seed=seed)
+    model = env.unwrapped.nominal_model()
+    tau_max = env.unwrapped.robot.torque_limits
+    out = [obs]
+    q = obs[:6].astype(float)
+    for _ in range(steps):
+        action = np.clip(model.gravity(q) / tau_max, -1, 1)
+        obs, _, term, trunc, info = env.step(action)
+        out.append(obs)
+        out.append(info["q"])
+        out.append(info["tau_dist"])
+        q = obs[:6].astype(float)
+        if term or trunc:
+            break
+    return np.concatenate([np.ravel(o) for o in out]), info
+
+
+def test_same_seed_same_episode_bit_for_bit(make_env):
+    env = make_env(scenario="full")
+    a, info_a = _rollout(env, seed=3)
+    b, info_b = _rollout(env, seed=3)
+    other = make_env(scenario="full")
+    c, _ = _rollout(other, seed=3)
+    assert np.array_equal(a, b) and np.array_equal(a, c)
+    assert info_a["link_mass_scale"] == info_b["link_mass_scale"]
+    d, _ = _rollout(env, seed=4)
+    assert not np.array_equal(a[: d.size], d[: a.size])
+
+
+def test_layout_and_info_contract(make_env):
+    env = make_env(scenario="noise", measure_velocity=True)
+    obs, info = env.reset(seed=0)
+    layout = env.get_wrapper_attr("obs_layout")
+    assert list(layout) == ["q", "dq", "q_ref", "dq_ref", "ddq_ref"]
+    assert obs.dtype == np.float32 and obs.shape == (30,)
+    for key in ("t", "q", "dq", "tau", "tau_dist", "noise_std"):
+        assert key in info
+    std = info["noise_std"]  # drawn in [1e-3, 3e-3], drifting by ±20%
+    assert np.all((std >= 0.8e-3 - 1e-12) & (std <= 3e-3 * 1.2 + 1e-12))
+    robot = env.unwrapped.robot
+    assert robot.n_joints == 6 and robot.joint_limits.shape == (6, 2)
+    assert robot.torque_limits.shape == (6,) and robot.urdf_path.endswith(".urdf")
+    # Reference is exact: the observation's q_ref equals the truth's.
+    np.testing.assert_allclose(obs[layout["q_ref"]], info["q_ref"], atol=1e-6)
+    # Position noise has about the stated std.
+    errs = []
+    for _ in range(400):
+        obs, _, term, trunc, info = env.step(np.zeros(6))
+        errs.append(obs[layout["q"]] - info["q"])
+        if term or trunc:
+            env.reset()
+    ratio = np.std(errs, axis=0) / info["noise_std"]
+    assert np.all((ratio > 0.6) & (ratio < 1.6))
+
+
+@pytest.mark.parametrize("robot,armature", [("puma560", True), ("puma560", False), ("ur5", None)])
+def test_nominal_model_matches_plant(make_env, robot, armature):
+    env = make_env(robot=robot, armature=armature)
+    _, info = env.reset(seed=1)
+    u = env.unwrapped
+    model = u.nominal_model()
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        q = u.robot.home + rng.uniform(-0.5, 0.5, 6)
+        dq = rng.uniform(-1, 1, 6)
+        m_plant = np.array(pb.calculateMassMatrix(u._body, q.tolist(), physicsClientId=u._client))
+        h_plant = np.array(pb.calculateInverseDynamics(
+            u._body, q.tolist(), dq.tolist(), [0.0] * 6, physicsClientId=u._client))
+        np.testing.assert_allclose(model.mass_matrix(q), m_plant, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(model.bias(q, dq), h_plant, rtol=0, atol=1e-9)
+    # One control step of the plant equals one nominal step (2 physics substeps).
+    q0, dq0 = info["q"], info["dq"]
+    # Small torques: the PUMA wrist without armature is so light (4e-5 kg·m²) that larger ones
+    # hit PyBullet's joint-velocity clamp (100 rad/s) within one step.
+    action = rng.uniform(-0.02, 0.02, 6)
+    _, _, _, _, info = env.step(action)
+    q1, dq1 = model.step(q0, dq0, u.action_to_torque(action), u.control_dt)
+    np.testing.assert_allclose(info["q"], q1, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(info["dq"], dq1, rtol=0, atol=1e-8)
+
+
+def test_batched_model_equals_single():
+    spec = load_robot("puma560")
+    from ntsmc_gym.dynamics import NominalModel
+
+    model = NominalModel(spec.urdf_path)
+    rng = np.random.default_rng(1)
+    q, dq, tau = (rng.uniform(-1, 1, (25, 6)) for _ in range(3))
+    single = np.array([model.forward_dynamics(q[i], dq[i], tau[i]) for i in range(25)])
+    np.testing.assert_allclose(model.forward_dynamics(q, dq, tau), single, rtol=1e-12, atol=1e-9)
+    qn, dqn = model.step(q, dq, tau, 0.002)
+    q0n, dq0n = model.step(q[0], dq[0], tau[0], 0.002)
+    np.testing.assert_allclose(qn[0], q0n, atol=1e-12)
+    assert model.mass_matrix(q).shape == (25, 6, 6)
+    np.testing.assert_allclose(
+        model.inverse_dynamics(q, dq, model.forward_dynamics(q, dq, tau)), tau, atol=1e-9)
+    with pytest.raises(ValueError, match="shape"):
+        model.gravity(np.zeros(5))
+
+
+def test_gravity_compensation_holds_the_arm(make_env):
+    env = make_env(scenario="nominal", episode_seconds=3.0)
+    _, info = env.reset(seed=0)
+    u = env.unwrapped
+    model = u.nominal_model()
+    q0 = info["q"].copy()
+    for jid, qi in zip(u._joint_ids, q0, strict=True):
+        pb.resetJointState(u._body, jid, float(qi), 0.0, physicsClientId=u._client)
+    u._dq = np.zeros(6)
+    q = q0
+    for _ in range(2 * u.control_freq):  # 2 s; controller sees the truth here (it is a test)
+        _, _, term, _, info = env.step(model.gravity(q) / u.robot.torque_limits)
+        q = info["q"]
+        assert not term
+    assert np.max(np.abs(info["q"] - q0)) < 1e-6
+
+
+def test_gravity_torques_match_the_literature():
+    # Corke's Robotics Toolbox, p560.gravload(qn) = [0, 31.6399, 6.0351, 0, 0.0283, 0] N·m.
+    from ntsmc_gym.dynamics import NominalModel
+
+    spec = load_robot("puma560")
+    g = NominalModel(spec.urdf_path).gravity(spec.home)
+    np.testing.assert_allclose(g, [0, 31.6399, 6.0351, 0, 0.0283, 0], atol=0.02)
+
+
+@pytest.mark.parametrize(
+    "kwargs,match",
+    [
+        (dict(robot="kuka9000"), "kuka9000"),
+        (dict(physics_freq=1000, control_freq=300), "300"),
+        (dict(noise_std=(-0.1, 0.1)), "-0.1"),
+        (dict(physics_freq=0), "physics_freq"),
+        (dict(trajectory="zigzag"), "zigzag"),
+        (dict(scenario="windy"), "windy"),
+        (dict(not_a_knob=1), "not_a_knob"),
+        (dict(robot="/nonexistent/arm.urdf"), "nonexistent"),
+    ],
+)
+def test_bad_configuration_raises(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        gym.make(ntsmc_gym.ENV_ID, **kwargs)
+
+
+def test_bad_actions_raise(make_env):
+    env = make_env()
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=r"shape \(6,\)"):
+        env.step(np.zeros(5))
+    with pytest.raises(ValueError, match="nan"):
+        env.step(np.array([0, 0, np.nan, 0, 0, 0]))
+
+
+def test_control_freq_equal_physics_freq(make_env):
+    env = make_env(physics_freq=500, control_freq=500)
+    env.reset(seed=0)
+    _, _, _, _, info = env.step(np.zeros(6))
+    assert info["t"] == pytest.approx(1 / 500)
+
+
+def test_joint_limit_terminates_and_time_limit_truncates(make_env):
+    env = make_env(episode_seconds=0.05)
+    env.reset(seed=0)
+    steps, trunc = 0, False
+    while not trunc:
+        _, _, term, trunc, _ = env.step(np.zeros(6))
+        steps += 1
+        assert not term
+    assert steps == 25
+    env = make_env(episode_seconds=5.0)
+    env.reset(seed=0)
+    for _ in range(2500):
+        _, _, term, trunc, info = env.step(-np.ones(6))
+        if term:
+            break
+    assert term and info["termination"] == "joint_limit"
+
+
+@pytest.mark.parametrize("kind", ["sine", "multisine", "minjerk"])
+def test_references_stay_inside_limits_and_are_consistent(make_env, kind):
+    env = make_env(trajectory=kind, episode_seconds=6.0)
+    env.reset(seed=2)
+    u = env.unwrapped
+    from ntsmc_gym.envs.trajectories import sample_reference
+
+    t = np.arange(0, 6.0, 1e-3)
+    q, dq, ddq = sample_reference(u._reference, t)
+    assert np.all(q > u.robot.joint_limits[:, 0]) and np.all(q < u.robot.joint_limits[:, 1])
+    np.testing.assert_allclose(np.gradient(q, t, axis=0)[1:-1], dq[1:-1], atol=2e-3)
+    np.testing.assert_allclose(np.gradient(dq, t, axis=0)[5:-5], ddq[5:-5], atol=2e-2)
+
+
+def test_callable_reference_and_initial_error(make_env):
+    home = load_robot("puma560").home
+
+    def ref(t):
+        return home + 0.1 * np.sin(t), 0.1 * np.cos(t) * np.ones(6), -0.1 * np.sin(t) * np.ones(6)
+
+    env = make_env(trajectory=ref, initial_error=0.05)
+    obs, info = env.reset(seed=0)
+    np.testing.assert_allclose(np.abs(info["q"] - home), 0.05, atol=1e-9)
+    np.testing.assert_allclose(obs[6:12], home, atol=1e-6)
+
+
+def test_custom_urdf_path(make_env, tmp_path):
+    paths = write_builtin_assets(tmp_path)
+    env = make_env(robot=str(paths[-1]))  # ur5 copy
+    assert env.unwrapped.robot.n_joints == 6
+    env.reset(seed=0)
+    env.step(np.zeros(6))
+
+
+def test_render_rgb_array_headless(make_env):
+    env = make_env(render_mode="rgb_array")
+    env.reset(seed=0)
+    img = env.render()
+    assert img.dtype == np.uint8 and img.ndim == 3 and img.shape[2] == 3
+    assert img.std() > 1.0  # not a blank frame
+
+
+def test_builtin_assets_are_up_to_date(tmp_path):
+    for path in write_builtin_assets(tmp_path):
+        committed = load_robot.__globals__["ASSET_DIR"] / path.name
+        assert committed.read_text() == path.read_text(), f"regenerate {path.name}"
+
+
+def test_make_close_cycles_leave_no_connections():
+    before = pb.getNumBodies  # noqa: F841 - keep linter quiet about unused import
+    ids = []
+    for _ in range(200):
+        env = gym.make(ntsmc_gym.ENV_ID)
+        env.reset(seed=0)
+        ids.append(env.unwrapped._client)
+        env.close()
+    gc.collect()
+    assert not any(pb.isConnected(physicsClientId=c) for c in set(ids))
+    # Connection ids are reused, so nothing accumulates.
+    assert len(set(ids)) <= 2
