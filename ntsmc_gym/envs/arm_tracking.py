@@ -334,7 +334,7 @@ class ArmTrackingEnv(gym.Env):
             return None
         width, height = 320, 240
         view = pb.computeViewMatrixFromYawPitchRoll(
-            cameraTargetPosition=[0.0, 0.0, 0.3], distance=1.8, yaw=45.0, pitch=-25.0, roll=0.0,
+            cameraTargetPosition=[0.2, 0.0, -0.1], distance=1.5, yaw=50.0, pitch=-20.0, roll=0.0,
             upAxisIndex=2, physicsClientId=self._client,
         )
         proj = pb.computeProjectionMatrixFOV(fov=60.0, aspect=width / height, nearVal=0.05,
