@@ -282,3 +282,14 @@ def test_make_observer_names_and_bad_inputs(tmp_path):
         FiniteDifferenceObservation(env, cutoff_hz=0.0)
     assert chi2_quantile(6) == pytest.approx(22.46, rel=0.02)
     env.close()
+
+
+def test_bench_ukf_agrees_with_filterpy_on_the_arm(capsys):
+    """The 12-state arm UKF (batched nominal model) equals filterpy's to round-off."""
+    from ntsmc_gym.bench.ukf import main
+
+    assert main(["--steps", "20", "--repeats", "1"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["state_dim"] == 12 and out["sigma_points"] == 25
+    assert out["max_abs_estimate_difference"] < 1e-9
+    assert out["ours_us_per_step"] > 0 and out["filterpy_us_per_step"] > 0

@@ -82,12 +82,16 @@ class MerweScaledSigmaPoints:
             raise ValueError(f"x must have shape ({self.n},), got {x.shape}")
         if P.shape != (self.n, self.n):
             raise ValueError(f"P must have shape ({self.n}, {self.n}), got {P.shape}")
+        return self._points(x, P, step)
+
+    def _points(self, x: np.ndarray, P: np.ndarray, step: str) -> np.ndarray:
+        """:meth:`sigma_points` without input validation (callers guarantee shapes)."""
         low, self.last_jitter = cholesky_jitter(self.scale * P, step=step, quantity="P")
         cols = low.T  # row k = k-th column of the lower factor
         out = np.empty((2 * self.n + 1, self.n))
         out[0] = x
-        out[1 : self.n + 1] = x + cols
-        out[self.n + 1 :] = x - cols
+        np.add(x, cols, out=out[1 : self.n + 1])
+        np.subtract(x, cols, out=out[self.n + 1 :])
         return out
 
     def __repr__(self) -> str:

@@ -161,7 +161,8 @@ class UnscentedKalmanFilter:
     # --------------------------------------------------------------- helpers
     def _draw(self, x: np.ndarray, P: np.ndarray, step: str) -> tuple[np.ndarray, np.ndarray]:
         """Sigma points of ``(x, P)``; returns ``(X, P_used)`` with any jitter folded in."""
-        X = self.points.sigma_points(x, P, step=step)
+        pts = self.points
+        X = pts._points(x, P, step) if hasattr(pts, "_points") else pts.sigma_points(x, P)
         jit = self.points.last_jitter
         if jit > 0.0:
             P = P + (jit / self.points.scale) * np.eye(self.dim_x)
@@ -231,7 +232,11 @@ class UnscentedKalmanFilter:
             ValueError: ``z`` has the wrong shape or is non-finite; ``hx`` wrong shape.
             FilterNumericalError: the innovation covariance is not positive definite.
         """
-        z = as_vector("z", z, self.dim_z)
+        z = np.asarray(z, dtype=float)
+        if z.shape != (self.dim_z,):
+            raise ValueError(f"z must have shape ({self.dim_z},), got {z.shape}")
+        if not np.isfinite(z.sum()):
+            raise ValueError(f"z contains non-finite values: {z}")
         n_rep = self.n_repairs
         try:
             if self._sigmas_fresh:

@@ -10,6 +10,7 @@ from .tuned import TunedCovariances, load_tuned_covariances, save_tuned_covarian
 from .ukf_observation import (
     OracleUKFObservation,
     UKFObservation,
+    arm_covariances,
     chi2_quantile,
     default_covariances,
 )
@@ -21,6 +22,7 @@ __all__ = [
     "OracleUKFObservation",
     "TunedCovariances",
     "UKFObservation",
+    "arm_covariances",
     "chi2_quantile",
     "default_covariances",
     "load_tuned_covariances",

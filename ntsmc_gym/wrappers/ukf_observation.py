@@ -8,11 +8,19 @@ env measures velocities), additive noise.
 Default covariances (``covariances="fixed"`` and the start of ``"adaptive"``):
 
 * **Q** (diagonal): the nominal model misses an unmodelled joint torque of about
-  ``torque_noise_fraction`` (default 3 %) of each torque limit (disturbances, friction,
-  payload in the harder scenarios).  Through ``M0(q_home)^-1`` it is an acceleration
-  uncertainty ``sigma_a = sqrt(diag(M0^-1 diag(sigma_tau^2) M0^-1))``; integrated as white
-  acceleration over one control period ``dt``: ``Q_dq = (dt sigma_a)^2``,
-  ``Q_q = (dt^2 / 2 sigma_a)^2``.  (For the PUMA 560 at 500 Hz: ``sigma_a`` 0.5-4 rad/s^2.)
+  ``torque_noise_fraction`` (default 10 %) of each torque limit.  Through
+  ``M0(q_home)^-1`` it is an acceleration uncertainty
+  ``sigma_a = sqrt(diag(M0^-1 diag(sigma_tau^2) M0^-1))``; integrated as white acceleration
+  over one control period ``dt``: ``Q_dq = (dt sigma_a)^2``, ``Q_q = (dt^2 / 2 sigma_a)^2``
+  (PUMA 560 at 500 Hz: ``sigma_a`` = 1.2-9.5 rad/s^2).  Why 10 % and not 2-3 %: the
+  ``full`` scenario's payload (1 kg), +20 % link masses, 1 % friction and 3 x 2 %
+  disturbances add up to 5-10 % of the limits, and they are slowly varying biases, not
+  white noise.  With Q too small the adaptive filter blames the model error on the sensor:
+  measured on ``full`` (seeds 1, 2), fraction 0.03 let the Sage-Husa R run to 500-20000x
+  the true variance with 0.1 rad position error, 0.05 still 10-10000x, 0.1 stays within
+  2.5x with 1.5 mrad error.  The price on the pure ``noise`` scenario: velocity RMSE
+  0.035 rad/s instead of 0.014 (finite differences: 0.12).  MCSS tuning exists to do better
+  per scenario.
 * **R** (diagonal): a guess of ``position_std = 1e-3`` rad per joint (encoder + noise), and
   ``velocity_std = 0.03`` rad/s when velocities are measured.
 * ``P0``: position variance ``R_q``, velocity variance ``(initial_velocity_std)^2`` with
@@ -51,7 +59,13 @@ from ntsmc_gym.filters import (
 from .base import EstimatorObservation
 from .tuned import load_tuned_covariances
 
-__all__ = ["OracleUKFObservation", "UKFObservation", "chi2_quantile", "default_covariances"]
+__all__ = [
+    "OracleUKFObservation",
+    "UKFObservation",
+    "arm_covariances",
+    "chi2_quantile",
+    "default_covariances",
+]
 
 
 def chi2_quantile(dof: int, p: float = 0.999) -> float:
@@ -61,33 +75,53 @@ def chi2_quantile(dof: int, p: float = 0.999) -> float:
     return float(dof * (1.0 - a + z * np.sqrt(a)) ** 3)
 
 
+def arm_covariances(
+    model: Any,
+    torque_limits: np.ndarray,
+    q_home: np.ndarray,
+    control_dt: float,
+    *,
+    measure_velocity: bool = False,
+    torque_noise_fraction: float = 0.1,
+    position_std: float = 1e-3,
+    velocity_std: float = 0.03,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Default diagonal ``(Q (2n, 2n), R (n or 2n, n or 2n))`` from the nominal ``model``
+    (a :class:`~ntsmc_gym.dynamics.NominalModel`), torque limits (N·m), a representative
+    configuration (rad) and the control period (s); see the module doc for the reasoning."""
+    for name, v in (("torque_noise_fraction", torque_noise_fraction),
+                    ("position_std", position_std), ("velocity_std", velocity_std),
+                    ("control_dt", control_dt)):
+        if not (np.isfinite(v) and v > 0):
+            raise ValueError(f"{name} must be a positive finite number, got {v!r}")
+    n = model.n
+    sig_tau = torque_noise_fraction * np.asarray(torque_limits, dtype=float)
+    Minv = np.linalg.inv(model.mass_matrix(np.asarray(q_home, dtype=float)))
+    sig_a = np.sqrt(np.diag(Minv @ np.diag(sig_tau**2) @ Minv.T))
+    dt = float(control_dt)
+    Q = np.diag(np.concatenate([(0.5 * dt * dt * sig_a) ** 2, (dt * sig_a) ** 2]))
+    r = [position_std**2] * n + ([velocity_std**2] * n if measure_velocity else [])
+    return Q, np.diag(r)
+
+
 def default_covariances(
     env: gym.Env,
     *,
-    torque_noise_fraction: float = 0.03,
+    torque_noise_fraction: float = 0.1,
     position_std: float = 1e-3,
     velocity_std: float = 0.03,
     measure_velocity: bool | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Default diagonal ``(Q (2n, 2n), R (n or 2n, n or 2n))`` for the arm (module doc)."""
-    for name, v in (("torque_noise_fraction", torque_noise_fraction),
-                    ("position_std", position_std), ("velocity_std", velocity_std)):
-        if not (np.isfinite(v) and v > 0):
-            raise ValueError(f"{name} must be a positive finite number, got {v!r}")
+    """:func:`arm_covariances` for an ``ArmTracking-v0`` env (at the robot's home pose)."""
     base = env.unwrapped
     model = base.nominal_model()
-    n = model.n
-    robot = base.robot
-    q_home = np.asarray(getattr(robot, "home", np.zeros(n)), dtype=float)
-    sig_tau = torque_noise_fraction * np.asarray(robot.torque_limits, dtype=float)
-    Minv = np.linalg.inv(model.mass_matrix(q_home))
-    sig_a = np.sqrt(np.diag(Minv @ np.diag(sig_tau**2) @ Minv.T))
-    dt = float(base.control_dt)
-    Q = np.diag(np.concatenate([(0.5 * dt * dt * sig_a) ** 2, (dt * sig_a) ** 2]))
+    q_home = getattr(base.robot, "home", np.zeros(model.n))
     if measure_velocity is None:
         measure_velocity = "dq" in env.get_wrapper_attr("obs_layout")
-    r = [position_std**2] * n + ([velocity_std**2] * n if measure_velocity else [])
-    return Q, np.diag(r)
+    return arm_covariances(model, base.robot.torque_limits, q_home, base.control_dt,
+                           measure_velocity=measure_velocity,
+                           torque_noise_fraction=torque_noise_fraction,
+                           position_std=position_std, velocity_std=velocity_std)
 
 
 def _as_matrix(name: str, value: Any, dim: int) -> np.ndarray:
@@ -133,7 +167,7 @@ class UKFObservation(EstimatorObservation):
         kappa: float = 0.0,
         b: float = 0.99,
         noise_estimator: Any = None,
-        torque_noise_fraction: float = 0.03,
+        torque_noise_fraction: float = 0.1,
         position_std: float = 1e-3,
         velocity_std: float = 0.03,
     ) -> None:
