@@ -1,4 +1,25 @@
-"""State estimation: scaled sigma points, the UKF and recursive noise statistics (numpy only)."""
+"""State estimation: scaled sigma points, the UKF and recursive noise statistics (numpy only).
+
+* :class:`MerweScaledSigmaPoints` - Van der Merwe's scaled points (default ``alpha = 0.6``).
+* :class:`UnscentedKalmanFilter` - additive-noise UKF; ``fx(X, u)`` / ``hx(X)`` act on the whole
+  sigma-point batch ``(2L+1, L)``; same equations as filterpy 2.0.0 (agrees to round-off);
+  symmetrized covariances, Cholesky with growing jitter, Cholesky solves, NIS, and a
+  :class:`FilterNumericalError` (a ``FloatingPointError``) naming the step instead of NaNs.
+* Noise estimators are composable objects passed as ``noise_estimator=`` (the filter calls
+  ``update(ukf)`` after each measurement update):
+  :class:`SageHusaNoiseEstimator` (fading factor ``b``; R by default, Q optional or
+  alternating; residual or classical innovation form; Huber-type NIS clip for outliers) and
+  :class:`InnovationMatchingEstimator` (sliding-window covariance matching). Both keep Q/R
+  positive definite (eigenvalue floor, or skip the update).
+
+Example::
+
+    ukf = UnscentedKalmanFilter(fx, hx, MerweScaledSigmaPoints(4), Q, R, x0, P0,
+                                noise_estimator=SageHusaNoiseEstimator(b=0.99))
+    for u, z in data:
+        ukf.predict(u)
+        ukf.update(z)
+"""
 
 from .linalg import FilterNumericalError, chol_solve, cholesky_jitter, floor_eigenvalues
 from .noise import InnovationMatchingEstimator, SageHusaNoiseEstimator
