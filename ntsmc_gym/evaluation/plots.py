@@ -1,0 +1,190 @@
+"""Plots (matplotlib, Agg backend, PNG): tracking, error, torques, estimation, comparison bars.
+
+Each function takes ``{label: EpisodeTrace}`` (one episode per policy) or a list of metric
+rows and writes one PNG atomically; it returns the path written.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from .runner import EpisodeTrace, summarize  # noqa: E402
+
+__all__ = ["plot_comparison", "plot_error", "plot_estimation", "plot_torques", "plot_tracking",
+           "save_gif"]
+
+DPI = 80
+
+
+def _save(fig, path: str | os.PathLike) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.stem + ".tmp.png")
+    fig.savefig(tmp, dpi=DPI, bbox_inches="tight")
+    plt.close(fig)
+    os.replace(tmp, path)
+    return path
+
+
+def _joint_axes(n: int, title: str):
+    cols = 2 if n > 1 else 1
+    rows = math.ceil(n / cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(10, 2.2 * rows), sharex=True, squeeze=False)
+    fig.suptitle(title)
+    flat = axes.ravel()
+    for ax in flat[n:]:
+        ax.set_visible(False)
+    for ax in axes[-1]:
+        ax.set_xlabel("t (s)")
+    return fig, flat[:n]
+
+
+def plot_tracking(traces: Mapping[str, EpisodeTrace], path: str | os.PathLike,
+                  title: str = "Joint tracking") -> Path:
+    """True joint angles of each policy against the reference (black dashed)."""
+    first = next(iter(traces.values()))
+    n = first.q.shape[1]
+    fig, axes = _joint_axes(n, title)
+    for j, ax in enumerate(axes):
+        for label, tr in traces.items():
+            ax.plot(tr.t, tr.q[:, j], lw=1.0, label=label)
+        ax.plot(first.t, first.q_ref[:, j], "k--", lw=1.0, label="reference")
+        ax.set_ylabel(f"q{j + 1} (rad)")
+    axes[0].legend(fontsize=7, ncol=3)
+    return _save(fig, path)
+
+
+def plot_error(traces: Mapping[str, EpisodeTrace], path: str | os.PathLike,
+               title: str = "Tracking error", delta: float | None = None) -> Path:
+    """One policy: per-joint error. Several: max_j |e_j| per policy (log scale)."""
+    if len(traces) == 1:
+        label, tr = next(iter(traces.items()))
+        n = tr.q.shape[1]
+        fig, axes = _joint_axes(n, f"{title} ({label})")
+        for j, ax in enumerate(axes):
+            ax.plot(tr.t, tr.q[:, j] - tr.q_ref[:, j], lw=0.8)
+            if delta:
+                ax.axhline(delta, color="grey", ls=":", lw=0.8)
+                ax.axhline(-delta, color="grey", ls=":", lw=0.8)
+            ax.set_ylabel(f"e{j + 1} (rad)")
+        return _save(fig, path)
+    fig, ax = plt.subplots(figsize=(10, 4))
+    for label, tr in traces.items():
+        ax.semilogy(tr.t, np.maximum(np.max(np.abs(tr.q - tr.q_ref), axis=1), 1e-7), lw=0.8,
+                    label=label)
+    if delta:
+        ax.axhline(delta, color="grey", ls=":", lw=1.0, label=f"δ = {delta:g} rad")
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("max_j |e_j| (rad)")
+    ax.set_title(title)
+    ax.legend(fontsize=7, ncol=3)
+    return _save(fig, path)
+
+
+def plot_torques(traces: Mapping[str, EpisodeTrace], path: str | os.PathLike,
+                 title: str = "Applied torques") -> Path:
+    first = next(iter(traces.values()))
+    n = first.tau.shape[1]
+    fig, axes = _joint_axes(n, title)
+    for j, ax in enumerate(axes):
+        for label, tr in traces.items():
+            ax.plot(tr.t[1:], tr.tau[:, j], lw=0.6, label=label)
+        ax.set_ylabel(f"τ{j + 1} (N·m)")
+    axes[0].legend(fontsize=7, ncol=3)
+    return _save(fig, path)
+
+
+def plot_estimation(traces: Mapping[str, EpisodeTrace], path: str | os.PathLike,
+                    title: str = "State-estimation error") -> Path:
+    """RMS over joints of q_hat - q (rad) and dq_hat - dq (rad/s) per policy."""
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(10, 5), sharex=True)
+    fig.suptitle(title)
+    for label, tr in traces.items():
+        if tr.q_hat is not None:
+            a1.plot(tr.t, np.sqrt(np.mean((tr.q_hat - tr.q) ** 2, axis=1)), lw=0.7, label=label)
+        if tr.dq_hat is not None:
+            a2.plot(tr.t, np.sqrt(np.mean((tr.dq_hat - tr.dq) ** 2, axis=1)), lw=0.7,
+                    label=label)
+    a1.set_ylabel("RMS_j q error (rad)")
+    a2.set_ylabel("RMS_j dq error (rad/s)")
+    a2.set_xlabel("t (s)")
+    a1.set_yscale("log")
+    a2.set_yscale("log")
+    a1.legend(fontsize=7, ncol=3)
+    return _save(fig, path)
+
+
+COMPARISON_METRICS = (("rmse", "RMSE (rad)", True), ("max_abs_error", "max |e| (rad)", True),
+                      ("effort", "effort (N²m²s)", True), ("chattering", "chattering (N·m/s)",
+                                                            True),
+                      ("est_rmse_dq", "est. RMSE dq (rad/s)", True),
+                      ("step_time_us", "predict time (µs)", True))
+
+
+def plot_comparison(rows: Sequence[Mapping[str, Any]], path: str | os.PathLike,
+                    policies: Sequence[str], scenarios: Sequence[str],
+                    title: str = "Comparison (mean ± std over seeds)") -> Path:
+    """Grouped bars: one panel per metric, groups = scenarios, bars = policies (log y)."""
+    metrics = COMPARISON_METRICS
+    fig, axes = plt.subplots(len(metrics), 1, figsize=(max(8, 1.6 * len(scenarios) + 4),
+                                                       2.6 * len(metrics)), squeeze=False)
+    fig.suptitle(title)
+    width = 0.8 / max(len(policies), 1)
+    x = np.arange(len(scenarios))
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for ax, (key, label, log) in zip(axes[:, 0], metrics, strict=True):
+        for i, pol in enumerate(policies):
+            means, stds = [], []
+            for sc in scenarios:
+                vals = [r[key] for r in rows if r["policy"] == pol and r["scenario"] == sc]
+                m, s, _ = summarize(vals)
+                means.append(m)
+                stds.append(s)
+            ax.bar(x + (i - (len(policies) - 1) / 2) * width, means, width, yerr=stds,
+                   label=pol, color=colors[i % len(colors)], capsize=2)
+        ax.set_xticks(x)
+        ax.set_xticklabels(scenarios)
+        ax.set_ylabel(label)
+        if log:
+            ax.set_yscale("log")
+    axes[0, 0].legend(fontsize=7, ncol=min(len(policies), 8), loc="upper left",
+                      bbox_to_anchor=(0, 1.35))
+    return _save(fig, path)
+
+
+def plot_joint_rmse(rows: Sequence[Mapping[str, Any]], path: str | os.PathLike,
+                    title: str = "RMSE per joint (mean ± std over seeds)") -> Path:
+    """Bars of the per-joint RMSE of one policy/scenario (``evaluate``)."""
+    per = np.asarray([r["rmse_joint"] for r in rows], dtype=float)
+    fig, ax = plt.subplots(figsize=(7, 3))
+    j = np.arange(per.shape[1])
+    ax.bar(j + 1, per.mean(axis=0), yerr=per.std(axis=0), capsize=3)
+    ax.set_xlabel("joint")
+    ax.set_ylabel("RMSE (rad)")
+    ax.set_title(title)
+    return _save(fig, path)
+
+
+def save_gif(frames: Sequence[np.ndarray], path: str | os.PathLike, fps: float) -> Path:
+    """Write RGB frames (H, W, 3) uint8 as an animated GIF with PIL (no ffmpeg)."""
+    from PIL import Image
+
+    if not frames:
+        raise ValueError("no frames to write")
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    imgs = [Image.fromarray(np.asarray(f, dtype=np.uint8)) for f in frames]
+    tmp = path.with_name(path.stem + ".tmp.gif")
+    imgs[0].save(tmp, save_all=True, append_images=imgs[1:], duration=int(1000 / fps), loop=0)
+    os.replace(tmp, path)
+    return path

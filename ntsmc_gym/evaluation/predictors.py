@@ -1,0 +1,198 @@
+"""Resolve a policy name or checkpoint path into something with SB3's ``predict``.
+
+* controller names (``ntsmc_gym.policies.available_policies()``: pd, ctc, smc, ntsmc,
+  ntsmc-sat, nn-ntsmc) -> ``make_policy(name, env)``;
+* ``ppo``, ``sac``, ``td3`` -> the committed checkpoint ``ntsmc_gym/baselines/<algo>/model.zip``;
+* a path to an SB3 ``.zip`` -> that model, with the VecNormalize statistics stored next to it
+  (``X.zip`` -> ``X_vecnormalize.pkl``, else ``vecnormalize.pkl`` in the same directory)
+  applied to every observation before ``model.predict``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import pickle
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = [
+    "BASELINE_DIR",
+    "RL_BASELINES",
+    "SB3Predictor",
+    "baseline_checkpoint",
+    "check_checkpoint",
+    "controller_names",
+    "describe_policy",
+    "detect_algo",
+    "validate_policy_name",
+]
+
+BASELINE_DIR = Path(__file__).resolve().parent.parent / "baselines"
+RL_BASELINES = ("ppo", "sac", "td3")
+
+
+def controller_names() -> list[str]:
+    from ntsmc_gym.policies import available_policies
+
+    return list(available_policies())
+
+
+def baseline_checkpoint(algo: str) -> Path:
+    """Path of the committed checkpoint of ``algo`` (may not exist)."""
+    return BASELINE_DIR / algo / "model.zip"
+
+
+def _stats_candidates(path: Path) -> list[Path]:
+    from ntsmc_gym.training import vecnormalize_path
+
+    return [vecnormalize_path(path), path.with_name("vecnormalize.pkl")]
+
+
+def detect_algo(path: str | os.PathLike) -> str:
+    """``"ppo"``, ``"sac"`` or ``"td3"`` from the checkpoint's own metadata."""
+    path = Path(path)
+    cfg = path.with_name("train_config.json")
+    if cfg.is_file():
+        try:
+            algo = json.loads(cfg.read_text())["config"]["algo"]
+            if algo in RL_BASELINES:
+                return algo
+        except (ValueError, KeyError, TypeError, OSError):
+            pass
+    with zipfile.ZipFile(path) as zf:
+        text = zf.read("data").decode("utf-8", errors="replace")
+    for algo in ("sac", "td3"):
+        if f"stable_baselines3.{algo}" in text:
+            return algo
+    if "stable_baselines3.common.policies" in text or "n_epochs" in text:
+        return "ppo"
+    raise ValueError(f"{str(path)!r} is not a PPO, SAC or TD3 checkpoint")
+
+
+def check_checkpoint(path: str | os.PathLike) -> tuple[Path, Path, str]:
+    """Validate an SB3 checkpoint: returns ``(model path, stats path, algo)``.
+
+    Raises ``ValueError`` with a clear message if the file is missing, not a zip, lacks SB3
+    data, or has no VecNormalize statistics beside it.
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise ValueError(f"checkpoint {str(p)!r} does not exist")
+    try:
+        with zipfile.ZipFile(p) as zf:
+            names = set(zf.namelist())
+            bad = zf.testzip()
+    except (zipfile.BadZipFile, OSError) as exc:
+        raise ValueError(f"checkpoint {str(p)!r} is not a valid SB3 .zip ({exc})") from None
+    if bad is not None or "data" not in names or "policy.pth" not in names:
+        raise ValueError(f"checkpoint {str(p)!r} is corrupt or not an SB3 model "
+                         f"(entries: {sorted(names)})")
+    stats = next((c for c in _stats_candidates(p) if c.is_file()), None)
+    if stats is None:
+        raise ValueError(f"checkpoint {str(p)!r} has no VecNormalize statistics: expected "
+                         f"{' or '.join(repr(str(c)) for c in _stats_candidates(p))}")
+    return p, stats, detect_algo(p)
+
+
+@dataclass
+class _ObsNorm:
+    mean: np.ndarray
+    var: np.ndarray
+    clip: float
+    eps: float
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        z = (np.asarray(obs, dtype=np.float64) - self.mean) / np.sqrt(self.var + self.eps)
+        return np.clip(z, -self.clip, self.clip).astype(np.float32)
+
+
+def _load_obs_norm(stats: Path) -> _ObsNorm | None:
+    try:
+        with open(stats, "rb") as fh:
+            vn = pickle.load(fh)
+        if not getattr(vn, "norm_obs", True):
+            return None
+        rms = vn.obs_rms
+        return _ObsNorm(np.asarray(rms.mean, dtype=np.float64),
+                        np.asarray(rms.var, dtype=np.float64),
+                        float(vn.clip_obs), float(vn.epsilon))
+    except Exception as exc:  # noqa: BLE001 - any unpickling failure is a corrupt file
+        raise ValueError(f"VecNormalize statistics {str(stats)!r} are corrupt ({exc})") from None
+
+
+class SB3Predictor:
+    """An SB3 model with its VecNormalize observation statistics, behind ``predict``.
+
+    Args:
+        path: the model ``.zip``.
+        obs_dim: the observation size of the env it will run on (checked).
+    """
+
+    sliding_variable = None
+
+    def __init__(self, path: str | os.PathLike, obs_dim: int | None = None) -> None:
+        from ntsmc_gym.training import algo_class
+
+        self.path, self.stats_path, self.algo = check_checkpoint(path)
+        self._norm = _load_obs_norm(self.stats_path)
+        try:
+            self.model = algo_class(self.algo).load(str(self.path), device="cpu")
+        except Exception as exc:  # noqa: BLE001 - corrupt archive content
+            raise ValueError(f"could not load {self.algo} checkpoint {str(self.path)!r} "
+                             f"({type(exc).__name__}: {exc})") from None
+        expected = self.model.observation_space.shape
+        if obs_dim is not None and expected != (obs_dim,):
+            raise ValueError(f"checkpoint {str(self.path)!r} expects observations of shape "
+                             f"{expected}, the env gives ({obs_dim},): use the observer it "
+                             "was trained with (adaptive by default)")
+        if self._norm is not None and self._norm.mean.shape != expected:
+            raise ValueError(f"VecNormalize statistics {str(self.stats_path)!r} have shape "
+                             f"{self._norm.mean.shape}, the model expects {expected}")
+
+    def predict(self, observation: np.ndarray, state: Any = None,
+                episode_start: np.ndarray | None = None,
+                deterministic: bool = True) -> tuple[np.ndarray, Any]:
+        obs = observation if self._norm is None else self._norm(observation)
+        return self.model.predict(obs, state=state, episode_start=episode_start,
+                                  deterministic=deterministic)
+
+
+def validate_policy_name(name: str) -> str:
+    """Return the kind (``"controller"`` or ``"sb3"``); ``ValueError`` if unusable."""
+    if name in controller_names():
+        return "controller"
+    if name in RL_BASELINES:
+        ckpt = baseline_checkpoint(name)
+        if not ckpt.is_file():
+            raise ValueError(f"no committed {name} baseline at {str(ckpt)!r}: train one with "
+                             f"`ntsmc-gym train --algo {name} ...` (docs/baselines.md)")
+        check_checkpoint(ckpt)
+        return "sb3"
+    if name.endswith(".zip") or os.sep in name or Path(name).exists():
+        check_checkpoint(name)
+        return "sb3"
+    raise ValueError(f"unknown policy {name!r}: expected one of "
+                     f"{controller_names() + list(RL_BASELINES)} or an SB3 checkpoint .zip")
+
+
+def make_predictor(name: str, env: Any) -> Any:
+    """Build the predictor for ``name`` on ``env`` (see the module docstring)."""
+    kind = validate_policy_name(name)
+    if kind == "controller":
+        from ntsmc_gym.policies import make_policy
+
+        return make_policy(name, env)
+    path = baseline_checkpoint(name) if name in RL_BASELINES else Path(name)
+    return SB3Predictor(path, obs_dim=int(env.observation_space.shape[0]))
+
+
+def describe_policy(name: str) -> str:
+    """Short label: the name, or ``algo:file`` for a checkpoint path."""
+    if name in RL_BASELINES or not (name.endswith(".zip") or os.sep in name):
+        return name
+    return Path(name).stem

@@ -1,0 +1,222 @@
+"""Evaluation: metric definitions, runner determinism, serial == parallel, SB3 checkpoints."""
+
+from __future__ import annotations
+
+import math
+import zipfile
+
+import numpy as np
+import pytest
+
+from ntsmc_gym.evaluation import (
+    CSV_COLUMNS,
+    EpisodeTask,
+    EvalSettings,
+    SB3Predictor,
+    chattering,
+    check_checkpoint,
+    control_effort,
+    episode_metrics,
+    make_env,
+    make_predictor,
+    max_abs_error,
+    rmse,
+    rmse_per_joint,
+    run_episode,
+    run_task,
+    run_tasks,
+    settling_time,
+    validate_policy_name,
+    write_csv,
+    write_json,
+)
+from ntsmc_gym.evaluation.runner import EpisodeTrace
+
+SHORT = EvalSettings(episode_seconds=0.2)
+METRIC_KEYS = [c for c in CSV_COLUMNS if c not in ("policy", "scenario", "seed", "step_time_us")]
+
+
+# ------------------------------------------------------------------ metrics by hand
+def test_rmse_max_per_joint_by_hand():
+    e = np.array([[0.1, -0.2], [0.0, 0.0], [0.3, 0.1]])
+    assert rmse(e) == pytest.approx(math.sqrt((0.01 + 0.04 + 0.09 + 0.01) / 6))
+    np.testing.assert_allclose(rmse_per_joint(e), [math.sqrt(0.10 / 3), math.sqrt(0.05 / 3)])
+    assert max_abs_error(e) == pytest.approx(0.3)
+
+
+def test_settling_time_by_hand():
+    dt = 0.01
+    e = np.array([0.5, 0.02, 0.005, 0.02, 0.001, 0.0])[:, None]
+    assert settling_time(e, dt, delta=0.01) == pytest.approx(4 * dt)  # last exit at index 3
+    assert settling_time(np.zeros((5, 2)), dt) == 0.0
+    late = np.array([0.0, 0.0, 0.05])[:, None]
+    assert settling_time(late, dt, cap=False) == math.inf
+    assert settling_time(late, dt) == pytest.approx(2 * dt)  # capped at the duration
+    # the band applies to every joint: joint 2 keeps it unsettled until index 2
+    two = np.array([[0.0, 0.5], [0.0, 0.5], [0.0, 0.0], [0.0, 0.0]])
+    assert settling_time(two, dt) == pytest.approx(2 * dt)
+
+
+def test_effort_and_chattering_by_hand():
+    tau = np.array([[1.0, 2.0], [3.0, -1.0]])
+    assert control_effort(tau, 0.1) == pytest.approx((1 + 4 + 9 + 1) * 0.1)
+    tau = np.array([[0.0, 0.0], [1.0, -1.0], [0.0, 0.0]])
+    assert chattering(tau, 0.5) == pytest.approx(4.0 / (3 * 0.5))
+    assert chattering(np.ones((1, 3)), 0.5) == 0.0
+
+
+@pytest.mark.parametrize("call", [
+    lambda: rmse(np.array([[np.nan, 0.0]])),
+    lambda: rmse(np.zeros((0, 2))),
+    lambda: control_effort(np.ones((2, 2)), 0.0),
+    lambda: settling_time(np.ones((2, 2)), 0.1, delta=-1.0),
+])
+def test_metrics_reject_bad_input(call):
+    with pytest.raises(ValueError):
+        call()
+
+
+def _trace(e: np.ndarray, tau: np.ndarray, planned: int, terminated: bool) -> EpisodeTrace:
+    t = np.arange(e.shape[0]) * 0.1
+    z = np.zeros_like(e)
+    return EpisodeTrace("p", "s", 0, 0.1, t, e, z, z.copy(), z.copy(), e + 0.01, None, tau,
+                        None, np.ones(tau.shape[0]), planned, terminated, "joint_limit")
+
+
+def test_terminated_episode_holds_last_error_to_planned_end():
+    e = np.array([[0.0], [0.2]])
+    tau = np.ones((1, 1))
+    m = episode_metrics(_trace(e, tau, planned=3, terminated=True))
+    # samples 0, 0.2 + two held samples of 0.2 -> rmse sqrt(3*0.04/4)
+    assert m["rmse"] == pytest.approx(math.sqrt(3 * 0.04 / 4))
+    assert m["terminated"] and not m["settled"]
+    assert m["settling_time"] == pytest.approx(3 * 0.1)
+    assert m["est_rmse_q"] == pytest.approx(0.01)
+    assert math.isnan(m["est_rmse_dq"])  # no velocity estimate in this trace
+
+
+# ------------------------------------------------------------------ runner
+def _metrics(task: EpisodeTask) -> dict:
+    m, _ = run_task(task)
+    return {k: m[k] for k in METRIC_KEYS}
+
+
+def test_same_seed_same_metrics_and_seed_matters():
+    a = _metrics(EpisodeTask("nn-ntsmc", "full", 3, SHORT))
+    b = _metrics(EpisodeTask("nn-ntsmc", "full", 3, SHORT))
+    c = _metrics(EpisodeTask("nn-ntsmc", "full", 4, SHORT))
+    assert a == b
+    assert a != c
+    assert all(math.isfinite(v) for v in a.values())
+
+
+def test_serial_equals_parallel():
+    tasks = [EpisodeTask(p, sc, s, SHORT) for p in ("pd", "nn-ntsmc")
+             for sc, s in (("noise", 0), ("full", 1))]
+    serial = [{k: m[k] for k in METRIC_KEYS} for m, _ in run_tasks(tasks, workers=1)]
+    parallel = [{k: m[k] for k in METRIC_KEYS} for m, _ in run_tasks(tasks, workers=2)]
+    assert serial == parallel
+
+
+def test_trace_records_truth_estimate_torque_and_sliding_variable():
+    env = make_env("full", SHORT)
+    try:
+        pol = make_predictor("ntsmc", env)
+        tr = run_episode(pol, env, 0, policy="ntsmc", scenario="full")
+    finally:
+        env.close()
+    steps = int(round(0.2 * 500))
+    assert tr.tau.shape == (steps, 6) and tr.q.shape == (steps + 1, 6)
+    assert tr.q_hat is not None and tr.dq_hat is not None
+    assert tr.s is not None and tr.s.shape == (steps, 6)
+    assert not np.allclose(tr.q_hat, tr.q)  # estimate from noisy data, not the truth
+    np.testing.assert_allclose(tr.t[1] - tr.t[0], 1 / 500)
+
+
+def test_unknown_policy_is_a_clear_error():
+    with pytest.raises(ValueError, match="unknown policy 'nope'"):
+        validate_policy_name("nope")
+    with pytest.raises(ValueError, match="unknown scenario"):
+        make_env("windy", SHORT)
+
+
+# ------------------------------------------------------------------ files
+def test_csv_has_exact_columns_and_json_has_no_nan(tmp_path):
+    row = {c: 1.0 for c in CSV_COLUMNS} | {"policy": "pd", "scenario": "full", "seed": 0,
+                                          "est_rmse_dq": float("nan")}
+    write_csv([row], tmp_path / "r.csv")
+    lines = (tmp_path / "r.csv").read_text().splitlines()
+    assert lines[0] == ",".join(CSV_COLUMNS)
+    write_json({"x": float("nan"), "y": [float("inf"), 1.0]}, tmp_path / "r.json")
+    assert "NaN" not in (tmp_path / "r.json").read_text()
+    assert not list(tmp_path.glob("*.tmp"))
+
+
+# ------------------------------------------------------------------ SB3 checkpoints
+@pytest.fixture(scope="module")
+def sb3_checkpoint(tmp_path_factory):
+    """An untrained PPO model + VecNormalize stats with non-trivial statistics."""
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    from ntsmc_gym.training import make_env_fn, vecnormalize_path
+
+    d = tmp_path_factory.mktemp("ckpt")
+    venv = VecNormalize(DummyVecEnv([make_env_fn({"scenario": "full", "episode_seconds": 0.1},
+                                                 "adaptive", 0)]))
+    venv.reset()
+    for _ in range(20):
+        venv.step(np.zeros((1, 6), dtype=np.float32))
+    model = PPO("MlpPolicy", venv, n_steps=64, batch_size=32, seed=0, device="cpu")
+    path = d / "model.zip"
+    model.save(str(path))
+    venv.save(str(vecnormalize_path(path)))
+    venv.close()
+    return path
+
+
+def test_sb3_checkpoint_loads_normalizes_and_evaluates(sb3_checkpoint):
+    env = make_env("full", SHORT)
+    try:
+        pred = make_predictor(str(sb3_checkpoint), env)
+        assert isinstance(pred, SB3Predictor) and pred.algo == "ppo"
+        obs, _ = env.reset(seed=0)
+        norm = pred._norm(obs)
+        assert not np.allclose(norm, obs)  # the statistics are applied
+        a_direct, _ = pred.model.predict(norm, deterministic=True)
+        a, _ = pred.predict(obs)
+        np.testing.assert_array_equal(a, a_direct)
+    finally:
+        env.close()
+    m, _ = run_task(EpisodeTask(str(sb3_checkpoint), "full", 0, SHORT))
+    assert math.isfinite(m["rmse"]) and m["steps"] >= 1
+
+
+def test_missing_corrupt_and_statless_checkpoints(tmp_path, sb3_checkpoint):
+    with pytest.raises(ValueError, match="does not exist"):
+        check_checkpoint(tmp_path / "absent.zip")
+    bad = tmp_path / "bad.zip"
+    bad.write_bytes(b"this is not a zip file")
+    with pytest.raises(ValueError, match="not a valid SB3 .zip"):
+        check_checkpoint(bad)
+    nodata = tmp_path / "nodata.zip"
+    with zipfile.ZipFile(nodata, "w") as zf:
+        zf.writestr("readme.txt", "hello")
+    with pytest.raises(ValueError, match="corrupt or not an SB3 model"):
+        check_checkpoint(nodata)
+    lonely = tmp_path / "lonely.zip"
+    lonely.write_bytes(sb3_checkpoint.read_bytes())
+    with pytest.raises(ValueError, match="no VecNormalize statistics"):
+        check_checkpoint(lonely)
+    (tmp_path / "lonely_vecnormalize.pkl").write_bytes(b"garbage")
+    with pytest.raises(ValueError, match="corrupt"):
+        SB3Predictor(lonely)
+
+
+def test_checkpoint_with_wrong_observer_is_a_clear_error(sb3_checkpoint):
+    env = make_env("full", EvalSettings(episode_seconds=0.2, observer="none"))
+    try:
+        with pytest.raises(ValueError, match="expects observations of shape"):
+            make_predictor(str(sb3_checkpoint), env)
+    finally:
+        env.close()
