@@ -1,0 +1,42 @@
+"""Controller policies with Stable-Baselines3's predictor interface.
+
+``make_policy(name, env, **params)`` builds one by name (:func:`available_policies`):
+``"pd"`` PD + gravity, ``"ctc"`` computed torque, ``"smc"`` boundary-layer SMC, ``"ntsmc"``
+NTSMC with ``sign`` switching, ``"ntsmc-sat"`` NTSMC with ``sat``, ``"nn-ntsmc"`` the
+NN-NTSMC. Each runs under ``stable_baselines3.common.evaluation.evaluate_policy``.
+"""
+
+from ._base import ControllerPolicy, EnvSpecs, env_specs, sig
+from .classical import ComputedTorquePolicy, CTCConfig, PDGravityConfig, PDGravityPolicy
+from .nn_ntsmc import NNNTSMCConfig, NNNTSMCPolicy
+from .registry import POLICIES, available_policies, make_policy
+from .sliding import (
+    NTSMCConfig,
+    NTSMCPolicy,
+    SMCConfig,
+    SMCPolicy,
+    check_exponents,
+    reaching_time_bound,
+)
+
+__all__ = [
+    "POLICIES",
+    "CTCConfig",
+    "ComputedTorquePolicy",
+    "ControllerPolicy",
+    "EnvSpecs",
+    "NNNTSMCConfig",
+    "NNNTSMCPolicy",
+    "NTSMCConfig",
+    "NTSMCPolicy",
+    "PDGravityConfig",
+    "PDGravityPolicy",
+    "SMCConfig",
+    "SMCPolicy",
+    "available_policies",
+    "check_exponents",
+    "env_specs",
+    "make_policy",
+    "reaching_time_bound",
+    "sig",
+]

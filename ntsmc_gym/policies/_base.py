@@ -1,0 +1,251 @@
+"""Common machinery of the controller policies: SB3's predictor protocol on top of a control law.
+
+A controller policy maps observations of ``ntsmc_gym/ArmTracking-v0`` (raw with
+``measure_velocity=True``, or wrapped by an estimator such as
+:class:`~ntsmc_gym.wrappers.UKFObservation`) to normalized actions ``τ / τ_max`` clipped to
+``[-1, 1]``. It reads only the observation: never ``info``, never the plant.
+
+Memory (adaptive weights, filters) is kept per environment of a batch and reset where
+``episode_start`` is true. ``state`` is not used (the policies are not recurrent in SB3's
+sense); ``predict`` returns ``state`` unchanged (``None`` under ``evaluate_policy``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import numpy as np
+
+from ntsmc_gym.dynamics import NominalModel
+
+__all__ = ["ControllerPolicy", "EnvSpecs", "env_specs", "per_joint", "sig"]
+
+
+def sig(x: np.ndarray, a: float) -> np.ndarray:
+    """Signed power ``sig^a(x) = |x|^a · sign(x)`` (elementwise; never a float power of x < 0)."""
+    return np.sign(x) * np.abs(x) ** a
+
+
+def per_joint(name: str, value: Any, n: int, *, positive: bool = True,
+              allow_zero: bool = False) -> np.ndarray:
+    """Broadcast a scalar or per-joint gain to shape (n,), validating it (ValueError names it)."""
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim > 1 or (arr.ndim == 1 and arr.shape != (n,)):
+        raise ValueError(f"{name} must be a scalar or have shape ({n},), got shape {arr.shape}")
+    arr = np.broadcast_to(arr, (n,)).astype(float)
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be finite, got {value!r}")
+    if positive and (np.any(arr < 0) if allow_zero else np.any(arr <= 0)):
+        bound = ">= 0" if allow_zero else "> 0"
+        raise ValueError(f"{name} must be {bound}, got {value!r}")
+    return arr
+
+
+@dataclass
+class EnvSpecs:
+    """What a controller needs from the environment (never its true state or parameters).
+
+    ``obs_layout`` name -> slice; ``torque_limits`` (n,) N·m; ``model`` the nominal model;
+    ``control_dt`` s; ``home`` (n,) rad, the robot's home pose (used to scale default gains).
+    """
+
+    obs_layout: dict[str, slice]
+    torque_limits: np.ndarray
+    model: NominalModel
+    control_dt: float
+    home: np.ndarray
+    obs_dim: int | None = None
+
+
+def _is_vec_env(env: Any) -> bool:
+    return hasattr(env, "num_envs") and hasattr(env, "get_attr") and hasattr(env, "env_method")
+
+
+def env_specs(env: Any) -> EnvSpecs:
+    """Read layout, limits, nominal model and control period from a Gymnasium env (possibly
+    wrapped) or an SB3 ``VecEnv``.
+
+    Gymnasium env: ``env.get_wrapper_attr("obs_layout")`` (the outermost layout, e.g. the UKF
+    wrapper's), ``env.unwrapped.robot``, ``env.unwrapped.nominal_model()``,
+    ``env.unwrapped.control_dt``.
+    VecEnv (decision): everything is read from sub-environment 0 through the VecEnv API, so
+    it works for ``DummyVecEnv`` and ``SubprocVecEnv`` alike: ``get_attr("obs_layout")[0]``,
+    ``get_attr("robot")[0]``, ``get_attr("control_dt")[0]``, and
+    ``env_method("nominal_model", indices=[0])[0]``; if that model cannot be transferred
+    (a subprocess whose model does not pickle), the same nominal model is rebuilt from
+    ``robot.urdf_path`` (what ``ArmTrackingEnv.nominal_model`` does). All sub-environments
+    are assumed to share the robot.
+    """
+    if _is_vec_env(env):
+        layout = env.get_attr("obs_layout", indices=[0])[0]
+        robot = env.get_attr("robot", indices=[0])[0]
+        control_dt = env.get_attr("control_dt", indices=[0])[0]
+        try:
+            model = env.env_method("nominal_model", indices=[0])[0]
+        except Exception:  # noqa: BLE001 - fall back to the documented equivalent
+            model = NominalModel(robot.urdf_path)
+        space = env.observation_space
+    else:
+        try:
+            layout = env.get_wrapper_attr("obs_layout")
+        except AttributeError:
+            raise ValueError("env has no obs_layout: expected ntsmc_gym/ArmTracking-v0 "
+                             "(possibly wrapped) or a VecEnv of it") from None
+        base = env.unwrapped
+        for attr in ("robot", "nominal_model", "control_dt"):
+            if not hasattr(base, attr):
+                raise ValueError(f"env.unwrapped lacks {attr!r}: expected ArmTrackingEnv")
+        robot = base.robot
+        control_dt = base.control_dt
+        model = base.nominal_model()
+        space = env.observation_space
+    n = int(model.n)
+    home = np.asarray(getattr(robot, "home", np.zeros(n)), dtype=float)
+    obs_dim = int(space.shape[0]) if getattr(space, "shape", None) else None
+    return EnvSpecs(dict(layout), np.asarray(robot.torque_limits, dtype=float), model,
+                    float(control_dt), home, obs_dim)
+
+
+class ControllerPolicy:
+    """Base class: SB3 predictor protocol, batching, per-environment memory.
+
+    Subclasses set ``config_class`` (a dataclass of gains), implement :meth:`_setup` (derive
+    arrays from the config), :meth:`_control` (the law, batched) and, if they keep memory,
+    :meth:`_allocate` / :meth:`_reset_envs`.
+
+    Args:
+        specs: :class:`EnvSpecs` (use :meth:`from_env`).
+        config: the subclass's config dataclass instance (defaults if ``None``).
+    """
+
+    config_class: ClassVar[type] = object
+    name: ClassVar[str] = "controller"
+    needs_velocity: ClassVar[bool] = True
+
+    def __init__(self, specs: EnvSpecs, config: Any = None) -> None:
+        self.specs = specs
+        self.config = self.config_class() if config is None else config
+        if not isinstance(self.config, self.config_class):
+            raise ValueError(f"config must be a {self.config_class.__name__}, "
+                             f"got {type(self.config).__name__}")
+        lay = specs.obs_layout
+        missing = [k for k in ("q", "q_ref", "dq_ref", "ddq_ref") if k not in lay]
+        if missing:
+            raise ValueError(f"observation layout lacks {missing}: got keys {sorted(lay)}")
+        if self.needs_velocity and "dq" not in lay:
+            raise ValueError(
+                f"{type(self).__name__} needs joint velocities but the observation has no 'dq' "
+                f"(layout keys {sorted(lay)}): create the env with measure_velocity=True or wrap "
+                "it with a state observer, e.g. ntsmc_gym.wrappers.make_observer(env, 'adaptive')"
+            )
+        self.model = specs.model
+        self.n = int(self.model.n)
+        self.dt = float(specs.control_dt)
+        self.torque_limits = per_joint("torque_limits", specs.torque_limits, self.n)
+        self._slices = {k: lay[k] for k in ("q", "dq", "q_ref", "dq_ref", "ddq_ref") if k in lay}
+        self._obs_dim = specs.obs_dim
+        self._n_envs: int | None = None
+        self._sliding: np.ndarray | None = None
+        self._setup()
+
+    # ------------------------------------------------------------------ construction
+    @classmethod
+    def from_env(cls, env: Any, config: Any = None, **params: Any) -> ControllerPolicy:
+        """Build from an env (Gymnasium, possibly wrapped, or a VecEnv; see
+        :func:`env_specs`). ``params`` are fields of the config dataclass."""
+        if config is not None and params:
+            raise ValueError(f"pass either config or keyword gains, not both: {sorted(params)}")
+        if config is None:
+            names = {f.name for f in dataclasses.fields(cls.config_class)}
+            unknown = sorted(set(params) - names)
+            if unknown:
+                raise ValueError(f"unknown {cls.__name__} parameter(s) {unknown}; "
+                                 f"valid: {sorted(names)}")
+            config = cls.config_class(**params)
+        return cls(env_specs(env), config)
+
+    # ------------------------------------------------------------------ subclass hooks
+    def _setup(self) -> None:
+        """Validate the config and derive gain arrays."""
+
+    def _allocate(self, n_envs: int) -> None:
+        """Create per-environment memory for ``n_envs`` environments."""
+
+    def _reset_envs(self, mask: np.ndarray) -> None:
+        """Reset the memory of the environments where ``mask`` (n_envs,) is true."""
+
+    def _control(self, q: np.ndarray, dq: np.ndarray | None, q_d: np.ndarray,
+                 dq_d: np.ndarray, ddq_d: np.ndarray) -> np.ndarray:
+        """Joint torques (B, n), N·m, from batched (B, n) inputs."""
+        raise NotImplementedError
+
+    # ------------------------------------------------------------------ protocol
+    @property
+    def n_envs(self) -> int | None:
+        """Number of environments whose memory is held (``None`` before the first call)."""
+        return self._n_envs
+
+    @property
+    def sliding_variable(self) -> np.ndarray | None:
+        """Last sliding variable ``s`` per env, (n_envs, n); ``None`` for laws without one."""
+        return None if self._sliding is None else self._sliding.copy()
+
+    def reset(self) -> None:
+        """Forget all memory; the next ``predict`` call starts new episodes."""
+        self._n_envs = None
+        self._sliding = None
+
+    def predict(
+        self,
+        observation: np.ndarray,
+        state: Any = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = True,
+    ) -> tuple[np.ndarray, Any]:
+        """Action(s) for observation (obs_dim,) -> (n,) or (n_envs, obs_dim) -> (n_envs, n).
+
+        ``episode_start`` (n_envs,) bool: reset the memory of those envs. Without it, the
+        first call (or a call with a different batch size) starts every env; later calls
+        continue. ``deterministic`` is accepted for SB3 compatibility (the laws are
+        deterministic). Returns ``(action float32 in [-1, 1], state)``.
+        """
+        obs = np.asarray(observation, dtype=float)
+        if obs.ndim not in (1, 2):
+            raise ValueError(f"observation must have shape (obs_dim,) or (n_envs, obs_dim), "
+                             f"got {obs.shape}")
+        single = obs.ndim == 1
+        obs = np.atleast_2d(obs)
+        if self._obs_dim is not None and obs.shape[1] != self._obs_dim:
+            raise ValueError(f"observation has {obs.shape[1]} entries, the env's layout has "
+                             f"{self._obs_dim}")
+        if not np.all(np.isfinite(obs)):
+            raise ValueError("observation contains non-finite values")
+        b = obs.shape[0]
+        if self._n_envs != b:
+            self._n_envs = b
+            self._allocate(b)
+            self._reset_envs(np.ones(b, dtype=bool))
+            self._sliding = None
+        elif episode_start is not None:
+            mask = np.asarray(episode_start, dtype=bool).reshape(-1)
+            if mask.shape != (b,):
+                raise ValueError(f"episode_start must have shape ({b},), got {mask.shape}")
+            if mask.any():
+                self._reset_envs(mask)
+        sl = self._slices
+        dq = obs[:, sl["dq"]] if "dq" in sl else None
+        tau = self._control(obs[:, sl["q"]], dq, obs[:, sl["q_ref"]], obs[:, sl["dq_ref"]],
+                            obs[:, sl["ddq_ref"]])
+        if not np.all(np.isfinite(tau)):
+            raise FloatingPointError(f"{type(self).__name__} produced non-finite torques "
+                                     f"{tau.tolist()}")
+        action = np.clip(tau / self.torque_limits, -1.0, 1.0).astype(np.float32)
+        return (action[0] if single else action), state
+
+    def __call__(self, observation: np.ndarray) -> np.ndarray:
+        return self.predict(observation)[0]
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}({self.config})"
