@@ -1,6 +1,6 @@
 """Benchmark: time per predict+update of this UKF vs filterpy 2.0.0 on the 12-state arm model.
 
-``ntsmc-gym bench ukf [--steps 300] [--repeats 3] [--robot puma560]``
+``ntsmc-gym bench ukf [--steps 100] [--repeats 15] [--robot puma560]``
 
 Both filters run the same problem: state ``x = [q, dq]`` of the arm, process model the
 nominal model's ``step(q, dq, tau, control_dt)`` (filterpy calls it once per sigma point,
@@ -104,8 +104,8 @@ def _time_model(model, dt, n, x0, reps=200):
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="ntsmc-gym bench ukf", description=__doc__.split("\n")[0])
-    parser.add_argument("--steps", type=int, default=300, help="filter steps per repeat")
-    parser.add_argument("--repeats", type=int, default=5, help="best of this many repeats")
+    parser.add_argument("--steps", type=int, default=100, help="filter steps per repeat")
+    parser.add_argument("--repeats", type=int, default=15, help="best of this many repeats")
     parser.add_argument("--robot", default="puma560")
     parser.add_argument("--alpha", type=float, default=0.6, help="sigma-point alpha (both)")
     parser.add_argument("--physics-freq", type=int, default=1000, help="nominal substep rate, Hz")

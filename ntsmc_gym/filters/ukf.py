@@ -257,7 +257,7 @@ class UnscentedKalmanFilter:
             K = np.linalg.solve(low.T, W[:, :-1]).T
             nis = float(W[:, -1] @ W[:, -1])
             x = self.x + K @ y
-            P = symmetrize(P0 - K @ S @ K.T)
+            P = symmetrize(P0 - Pxz @ K.T)  # K S K^T = P_xz K^T (one product fewer)
             if not np.isfinite(x.sum() + P.sum()):
                 raise FilterNumericalError("update", "posterior", "is non-finite")
         except Exception:

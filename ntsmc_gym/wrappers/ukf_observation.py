@@ -151,7 +151,10 @@ class UKFObservation(EstimatorObservation):
 
     Observation: ``[q_hat, dq_hat, q_ref, dq_ref, ddq_ref]``, float32, layout in
     :attr:`obs_layout`.  ``info["ukf"]``: ``P_diag`` ``(2n,)``, ``R``, ``Q`` (copies),
-    ``nis``, ``reinitialized``.
+    ``nis`` (normalized innovation squared; NaN at reset, before the first update),
+    ``reinitialized`` (bool).  The filter is re-initialized at every reset:
+    ``x0 = [z_q, 0]`` (or ``[z_q, z_dq]`` with measured velocities), ``P0`` from
+    :attr:`_P0`, Q/R back to their initial values.
     """
 
     def __init__(
