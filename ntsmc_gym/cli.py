@@ -8,6 +8,7 @@ without a traceback.
 from __future__ import annotations
 
 import argparse
+import os
 import shlex
 import sys
 from collections.abc import Sequence
@@ -52,8 +53,9 @@ def _add_env_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--episode-seconds", type=_positive_float, default=None,
                    help="episode length, s (default: the scenario's, 4 s)")
     p.add_argument("--seed", type=int, default=0, help="first episode seed (0)")
-    p.add_argument("--workers", type=_positive_int, default=1,
-                   help="parallel processes (1); results do not depend on it")
+    p.add_argument("--workers", type=_positive_int, default=None,
+                   help="parallel processes (1; 2 with compare --quick); results do not "
+                        "depend on it")
     p.add_argument("--delta", type=_positive_float, default=None,
                    help="settling band, rad (0.01)")
 
@@ -132,7 +134,7 @@ def _cmd_evaluate(args: argparse.Namespace, argv: Sequence[str]) -> int:
                             episode_seconds=args.episode_seconds,
                             **({"delta": args.delta} if args.delta else {}))
     evaluate_command(policy=args.policy, scenario=args.scenario, episodes=args.episodes,
-                     seed=args.seed, out=args.out, settings=settings, workers=args.workers,
+                     seed=args.seed, out=args.out, settings=settings, workers=args.workers or 1,
                      render=args.render, command=_command_line(argv))
     return 0
 
@@ -144,10 +146,13 @@ def _cmd_compare(args: argparse.Namespace, argv: Sequence[str]) -> int:
     seconds = args.episode_seconds
     if seconds is None and args.quick:
         seconds = 2.0
+    workers = args.workers
+    if workers is None:
+        workers = min(2, os.cpu_count() or 1) if args.quick else 1
     settings = EvalSettings(robot=args.robot, observer=args.observer, episode_seconds=seconds,
                             **({"delta": args.delta} if args.delta else {}))
     compare_command(policies=args.policies, scenarios=args.scenarios, episodes=episodes,
-                    seed=args.seed, out=args.out, settings=settings, workers=args.workers,
+                    seed=args.seed, out=args.out, settings=settings, workers=workers,
                     command=_command_line(argv))
     return 0
 
