@@ -202,6 +202,19 @@ def test_measured_velocity_env():
     obs, _, _, _, info = env.step(np.zeros(n))
     assert env.observation_space.contains(obs)
     env.close()
+    oracle = OracleUKFObservation(make_env(measure_velocity=True, velocity_noise_std=(0.03, 0.03)))
+    oracle.reset(seed=1)
+    _, _, _, _, info = oracle.step(np.zeros(n))
+    np.testing.assert_allclose(np.diag(info["ukf"]["R"]), [SIGMA**2] * n + [0.03**2] * n)
+    oracle.close()
+    fd = FiniteDifferenceObservation(make_env(measure_velocity=True,
+                                              velocity_noise_std=(0.03, 0.03)))
+    fd.reset(seed=1)
+    obs, _, _, _, info = fd.step(np.zeros(n))
+    # low-passes the measured velocity (no differencing): dq_hat_1 = beta * z_dq_1
+    err = obs[fd.obs_layout["dq"]] - fd.beta * info["dq"]
+    assert np.all(np.abs(err) < fd.beta * 5 * 0.03)
+    fd.close()
 
 
 def test_recovers_from_numerical_failure(monkeypatch):
