@@ -12,6 +12,7 @@ from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 import ntsmc_gym  # noqa: F401  (registers the env id)
+from ntsmc_gym.evaluation.metrics import chattering
 from ntsmc_gym.policies import (
     NNNTSMCPolicy,
     NTSMCPolicy,
@@ -58,11 +59,6 @@ def run_episode(env, policy, seed):
             assert not term, info.get("termination")
             break
     return np.array(errs), np.array(taus), np.array(acts)
-
-
-def chattering(taus, dt):
-    """Total variation of the applied torque per second, summed over joints (N·m/s)."""
-    return float(np.abs(np.diff(taus, axis=0)).sum() / (len(taus) * dt))
 
 
 # ---------------------------------------------------------------------------- SB3 protocol
