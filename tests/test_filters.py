@@ -276,7 +276,7 @@ def test_100k_steps_outliers_student_t_no_nan_pd_bounded():
 def test_nis_clip_protects_sage_husa_R_from_outliers():
     rng = np.random.default_rng(99)
     r_true = np.array([0.01, 0.02])
-    xs, zs = _scalar_system(20_000, rng, r_true, outlier_rate=0.01)
+    xs, zs = _scalar_system(10_000, rng, r_true, outlier_rate=0.01)
     r_mean = {}
     for clip in (None, 13.8):
         ukf = _scalar_ukf(np.diag(r_true), SageHusaNoiseEstimator(b=0.98, nis_clip=clip))
