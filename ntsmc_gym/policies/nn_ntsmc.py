@@ -27,6 +27,9 @@ class NNNTSMCConfig:
     of the weight law (0 = the exact Lyapunov law).
     Robust part: ``k_s`` (1/s², linear in s), ``k_r`` (rad/s²) and ``phi`` (rad) of
     ``k_r tanh(s/φ)``.
+    Noise-aware learning rate: ``Γ_i = Γ / (1 + σ̂²_Δs,i / noise_ref²)`` with ``σ̂²_Δs,i`` an
+    exponential average (time constant ``noise_tau`` s) of the squared step-to-step change of
+    ``s_i``; ``noise_ref`` (rad) ``None`` disables it.
     Sampling: ``eq_limit`` κ caps the equivalent-control acceleration at ``κ |ė| / Δt`` (it
     cannot reverse ė within one control period); ``None`` = the continuous-time law.
     """
@@ -46,6 +49,8 @@ class NNNTSMCConfig:
     k_r: float | tuple[float, ...] = 2.0
     phi: float | tuple[float, ...] = 0.02
     eq_limit: float | None = 0.5
+    noise_ref: float | None = 5.0e-3
+    noise_tau: float = 0.1
 
 
 class NNNTSMCPolicy(ControllerPolicy):
@@ -92,7 +97,9 @@ class NNNTSMCPolicy(ControllerPolicy):
         self.phi = per_joint("phi", c.phi, n)
         if isinstance(c.n_centres, bool) or not isinstance(c.n_centres, int) or c.n_centres < 2:
             raise ValueError(f"n_centres must be an integer >= 2, got {c.n_centres!r}")
-        for name in ("e_range", "de_range", "width", "gain", "w_max"):
+        if c.noise_ref is not None and not (np.isfinite(c.noise_ref) and c.noise_ref > 0):
+            raise ValueError(f"noise_ref must be None or > 0, got {c.noise_ref!r}")
+        for name in ("e_range", "de_range", "width", "gain", "w_max", "noise_tau"):
             v = getattr(c, name)
             if not (np.isfinite(v) and v > 0):
                 raise ValueError(f"{name} must be a positive finite number, got {v!r}")
@@ -110,13 +117,22 @@ class NNNTSMCPolicy(ControllerPolicy):
         self._scale = np.array([c.e_range, c.de_range])
         self.n_basis = self.centres.shape[0]
         self._W = np.zeros((0, n, self.n_basis))
+        self._s_prev = np.zeros((0, n))
+        self._ds2 = np.zeros((0, n))
+        self._fresh = np.zeros(0, dtype=bool)
+        self._ema = min(1.0, self.dt / c.noise_tau)
 
     # ------------------------------------------------------------------ memory
     def _allocate(self, n_envs: int) -> None:
         self._W = np.zeros((n_envs, self.n, self.n_basis))
+        self._s_prev = np.zeros((n_envs, self.n))
+        self._ds2 = np.zeros((n_envs, self.n))
+        self._fresh = np.ones(n_envs, dtype=bool)
 
     def _reset_envs(self, mask: np.ndarray) -> None:
         self._W[mask] = 0.0
+        self._ds2[mask] = 0.0
+        self._fresh[mask] = True
 
     @property
     def weights(self) -> np.ndarray:
@@ -146,7 +162,15 @@ class NNNTSMCPolicy(ControllerPolicy):
         tau = np.einsum("bij,bj->bi", self.model.mass_matrix(q), v) + self.model.bias(q, dq)
         # weight law, explicit Euler over one control period, then norm projection
         n_bar = ntsmc_gain(np.maximum(np.abs(de), c.n_floor), self.beta, self.gamma)
-        W = self._W + self.dt * c.gain * (h * (n_bar * s)[:, :, None] - c.sigma * self._W)
+        gain = np.full_like(s, c.gain)
+        if c.noise_ref is not None:
+            ds = np.where(self._fresh[:, None], 0.0, s - self._s_prev)
+            self._ds2 += np.where(self._fresh[:, None], 0.0, self._ema * (ds * ds - self._ds2))
+            gain = gain / (1.0 + self._ds2 / c.noise_ref**2)
+        self._s_prev = s.copy()
+        self._fresh[:] = False
+        g = gain[:, :, None]
+        W = self._W + self.dt * g * (h * (n_bar * s)[:, :, None] - c.sigma * self._W)
         norm = np.linalg.norm(W, axis=-1, keepdims=True)
         self._W = W * np.minimum(1.0, c.w_max / np.maximum(norm, 1e-300))
         return tau
