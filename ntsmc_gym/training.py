@@ -370,3 +370,50 @@ def train(cfg: TrainConfig) -> TrainResult:
     finally:
         venv.close()
         eval_venv.close()
+
+
+# ---------------------------------------------------------------------------- export
+def export_baseline(run_dir: str | os.PathLike, dest: str | os.PathLike,
+                    which: str = "best_model") -> Path:
+    """Copy a run's model (``best_model`` or ``model``) and its VecNormalize statistics to
+    ``dest/model.zip`` + ``dest/model_vecnormalize.pkl`` (+ ``train_config.json``), slimmed
+    for inference: the optimizers' moment estimates are replaced by fresh (empty) state, which
+    keeps the file small. Resuming from an exported model restarts those moments.
+    """
+    import shutil
+
+    import torch
+
+    run_dir, dest = Path(run_dir), Path(dest)
+    src = run_dir / f"{which}.zip"
+    stats = vecnormalize_path(src)
+    if not src.is_file() or not stats.is_file():
+        raise ValueError(f"{str(src)!r} or its statistics {str(stats)!r} are missing")
+    cfg = json.loads((run_dir / "train_config.json").read_text())
+    algo = cfg["config"]["algo"]
+    model = algo_class(algo).load(str(src), device="cpu")
+    for owner in (model.policy, getattr(model, "actor", None), getattr(model, "critic", None)):
+        opt = getattr(owner, "optimizer", None) if owner is not None else None
+        if isinstance(opt, torch.optim.Optimizer):
+            opt.state.clear()
+    ent_opt = getattr(model, "ent_coef_optimizer", None)
+    if isinstance(ent_opt, torch.optim.Optimizer):
+        ent_opt.state.clear()
+    dest.mkdir(parents=True, exist_ok=True)
+    out = dest / "model.zip"
+    tmp = dest / "model.tmp.zip"
+    model.save(str(tmp))
+    os.replace(tmp, out)
+    shutil.copyfile(stats, vecnormalize_path(out))
+    evals = run_dir / "evaluations.npz"
+    record = dict(cfg)
+    record["exported_from"] = which
+    if evals.is_file():
+        data = np.load(evals)
+        record["evaluations"] = {
+            "timesteps": data["timesteps"].tolist(),
+            "mean_reward": data["results"].mean(axis=1).tolist(),
+            "mean_ep_length": data["ep_lengths"].mean(axis=1).tolist(),
+        }
+    _atomic_json(dest / "train_config.json", record)
+    return out

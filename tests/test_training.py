@@ -5,10 +5,17 @@ from __future__ import annotations
 import json
 import math
 
+import numpy as np
 import pytest
 
-from ntsmc_gym.evaluation import EpisodeTask, EvalSettings, check_checkpoint, run_task
-from ntsmc_gym.training import TrainConfig, replay_buffer_path, train, vecnormalize_path
+from ntsmc_gym.evaluation import EpisodeTask, EvalSettings, SB3Predictor, check_checkpoint, run_task
+from ntsmc_gym.training import (
+    TrainConfig,
+    export_baseline,
+    replay_buffer_path,
+    train,
+    vecnormalize_path,
+)
 
 
 def test_sac_trains_checkpoints_and_resumes(tmp_path):
@@ -36,6 +43,13 @@ def test_sac_trains_checkpoints_and_resumes(tmp_path):
     m, _ = run_task(EpisodeTask(str(res2.model_path), "full", 0,
                                 EvalSettings(episode_seconds=0.1)))
     assert math.isfinite(m["rmse"])
+    # exporting (slim: optimizer moments dropped) keeps the policy's actions
+    dest = export_baseline(tmp_path, tmp_path / "export", which="model")
+    assert dest.stat().st_size < res2.model_path.stat().st_size
+    a, b = SB3Predictor(res2.model_path), SB3Predictor(dest)
+    obs = np.linspace(-1.0, 1.0, a.model.observation_space.shape[0]).astype(np.float32)
+    np.testing.assert_array_equal(a.predict(obs)[0], b.predict(obs)[0])
+    assert json.loads((dest.parent / "train_config.json").read_text())["config"]["algo"] == "sac"
 
 
 @pytest.mark.parametrize("kwargs, message", [
