@@ -8,8 +8,8 @@ Timing: the observations of one UKF-wrapped ``full``-scenario episode (single en
 computed torque) are replayed through each policy's ``predict`` (memory carried as in an
 episode); best-of-``repeats`` mean time per call. Reported as µs, as a fraction of the control
 period (goal for the NN-NTSMC: < 0.1), and as a ratio to a baseline measured in the same run:
-the nominal-model terms every model-based law needs (``M0(q)`` and ``C0 q̇ + G0``, one call
-each). The UKF wrapper's step time is given for context.
+the nominal-model term every model-based law here needs: one inverse-dynamics (RNEA) call
+``M0(q) v + C0(q, q̇) q̇ + G0(q)``. The UKF wrapper's step time is given for context.
 
 Table: each policy on the same seeds, true tracking error from ``info`` (analysis only),
 metrics from :mod:`ntsmc_gym.evaluation.metrics`; mean ± std over seeds. Prints JSON (and the
@@ -77,8 +77,7 @@ def _timing(robot: str, steps: int, repeats: int) -> dict:
     def model_terms() -> None:
         for o in obs:
             q, dq = o[lay["q"]].astype(float), o[lay["dq"]].astype(float)
-            model.mass_matrix(q)
-            model.bias(q, dq)
+            model.inverse_dynamics(q[None], dq[None], o[None, lay["ddq_ref"]].astype(float))
 
     t_base = best(model_terms)
     result = {}
@@ -93,10 +92,10 @@ def _timing(robot: str, steps: int, repeats: int) -> dict:
         t = best(run)
         result[name] = {"us_per_predict": round(t * 1e6, 2),
                         "fraction_of_control_period": round(t / dt, 4),
-                        "ratio_to_model_terms": round(t / t_base, 2)}
+                        "ratio_to_rnea": round(t / t_base, 2)}
     env.close()
     del gym
-    return {"control_period_us": dt * 1e6, "baseline_model_terms_us": round(t_base * 1e6, 2),
+    return {"control_period_us": dt * 1e6, "baseline_rnea_us": round(t_base * 1e6, 2),
             "ukf_env_step_us": round(t_ukf_step * 1e6, 1), "calls": len(obs),
             "policies": result}
 

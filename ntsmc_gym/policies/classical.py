@@ -75,4 +75,4 @@ class ComputedTorquePolicy(ControllerPolicy):
 
     def _control(self, q, dq, q_d, dq_d, ddq_d):
         v = ddq_d - self.kp * (q - q_d) - self.kd * (dq - dq_d)
-        return np.einsum("bij,bj->bi", self.model.mass_matrix(q), v) + self.model.bias(q, dq)
+        return self.model.inverse_dynamics(q, dq, v)  # M0 v + C0 q̇ + G0 (RNEA)

@@ -110,6 +110,7 @@ class NNNTSMCPolicy(ControllerPolicy):
             if not (np.isfinite(v) and v >= 0):
                 raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")
         grid = np.linspace(-1.0, 1.0, c.n_centres)
+        self._grid = grid
         ce, cd = np.meshgrid(grid, grid, indexing="ij")
         self.centres = np.stack([ce.ravel(), cd.ravel()], axis=1)  # (m, 2), normalized
         b = c.width * (grid[1] - grid[0])
@@ -141,9 +142,13 @@ class NNNTSMCPolicy(ControllerPolicy):
 
     def basis(self, e: np.ndarray, de: np.ndarray) -> np.ndarray:
         """RBF activations h(z), (B, n) inputs -> (B, n, n_centres²)."""
-        z = np.stack([e, de], axis=-1) / self._scale  # (B, n, 2)
-        d2 = ((z[:, :, None, :] - self.centres) ** 2).sum(axis=-1)
-        return np.exp(-d2 * self._inv_2b2)
+        # separable Gaussians on the grid: h_(jk) = g(e / e_range - c_j) g(ė / de_range - c_k)
+        # (exponents floored at -80: far-away inputs give ~1e-35, never slow subnormals)
+        ge = np.exp(np.maximum(-((e / self._scale[0])[..., None] - self._grid) ** 2
+                               * self._inv_2b2, -80.0))
+        gd = np.exp(np.maximum(-((de / self._scale[1])[..., None] - self._grid) ** 2
+                               * self._inv_2b2, -80.0))
+        return (ge[..., :, None] * gd[..., None, :]).reshape(*e.shape, self.n_basis)
 
     # ------------------------------------------------------------------ law
     def _control(self, q, dq, q_d, dq_d, ddq_d):
@@ -159,7 +164,7 @@ class NNNTSMCPolicy(ControllerPolicy):
             cap = (c.eq_limit / self.dt) * np.abs(de)
             a_eq = np.clip(a_eq, -cap, cap)
         v = ddq_d - a_eq - u_s
-        tau = np.einsum("bij,bj->bi", self.model.mass_matrix(q), v) + self.model.bias(q, dq)
+        tau = self.model.inverse_dynamics(q, dq, v)  # M0 v + C0 q̇ + G0 (RNEA)
         # weight law, explicit Euler over one control period, then norm projection
         n_bar = ntsmc_gain(np.maximum(np.abs(de), c.n_floor), self.beta, self.gamma)
         gain = np.full_like(s, c.gain)

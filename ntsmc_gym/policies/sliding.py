@@ -99,7 +99,7 @@ class SMCPolicy(ControllerPolicy):
         s = de + self.lam * e
         self._sliding = s
         v = ddq_d - self.lam * de - self.k * np.clip(s / self.phi, -1.0, 1.0)
-        return np.einsum("bij,bj->bi", self.model.mass_matrix(q), v) + self.model.bias(q, dq)
+        return self.model.inverse_dynamics(q, dq, v)  # M0 v + C0 q̇ + G0 (RNEA)
 
 
 @dataclass(frozen=True)
@@ -145,4 +145,4 @@ class NTSMCPolicy(ControllerPolicy):
         self._sliding = s
         u_s = self.k * _switch(s, self.config.switching, self.phi)
         v = ddq_d - ntsmc_equivalent(de, self.beta, self.gamma) - u_s
-        return np.einsum("bij,bj->bi", self.model.mass_matrix(q), v) + self.model.bias(q, dq)
+        return self.model.inverse_dynamics(q, dq, v)  # M0 v + C0 q̇ + G0 (RNEA)
