@@ -48,6 +48,7 @@ import math
 import sys
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
@@ -57,6 +58,7 @@ from ntsmc_gym.optim import make_optimizer
 
 __all__ = [
     "DIVERGED_COST",
+    "TUNED_DIR",
     "CovarianceParameterization",
     "EpisodeRecord",
     "MeasurementPD",
@@ -70,7 +72,17 @@ __all__ = [
     "replay_estimator",
     "run_from_args",
     "tune_ukf",
+    "tuned_path",
 ]
+
+#: directory of the committed tuned-covariance files (``<robot>_<scenario>.json``)
+TUNED_DIR = Path(__file__).resolve().parent / "tuned"
+
+
+def tuned_path(robot: str = "puma560", scenario: str = "noise") -> Path:
+    """Path of the committed tuned covariances for ``robot`` / ``scenario`` (may not exist)."""
+    return TUNED_DIR / f"{Path(str(robot)).stem}_{scenario}.json"
+
 
 #: cost of a diverged or non-finite run (large, finite, so the optimizer can rank it)
 DIVERGED_COST = 1e6
@@ -721,6 +733,7 @@ def compare_estimators(
     scenario: str = "noise",
     episode_seconds: float = 4.0,
     off_factor: float = 100.0,
+    others: dict[str, str] | None = None,
     **env_kwargs: Any,
 ) -> dict[str, dict[str, float]]:
     """Estimation accuracy of the tuned UKF next to its reference filters, same data for all.
@@ -733,13 +746,17 @@ def compare_estimators(
     * ``oracle``: :class:`~ntsmc_gym.wrappers.OracleUKFObservation` (true R from ``info``
       each step, default Q): analysis only;
     * ``fixed default``: ``UKFObservation(env, "fixed")``;
-    * ``tuned x{off}`` / ``tuned /{off}``: the tuned Q and R both multiplied / divided by
-      ``off_factor``;
+    * ``oracle R + tuned Q``: the oracle's true R with the tuned Q (isolates R);
+    * ``tuned Q,R x{off}`` / ``tuned Q,R /{off}``: the tuned Q and R both multiplied /
+      divided by ``off_factor`` (same Q/R ratio: mostly a change of the initial
+      transient, since P0 follows R); ``tuned Q x{off}``, ``tuned R x{off}``: only one of
+      them off (the Q/R ratio, hence the gain, is off by ``off_factor``);
     * ``finite difference`` and ``raw measurement``: the naive estimators of the cost
       (measured q; low-passed finite-difference dq).
 
     Args:
         tuned: path of a tuned-covariance JSON file.
+        others: further tuned files to include, ``{row name: path}`` (e.g. a NIS-tuned one).
 
     Returns:
         ``{name: {"rmse_q", "rmse_dq", "cost_rmse", "mean_nis", "diverged"} and "_std"
@@ -761,10 +778,15 @@ def compare_estimators(
         "MCSS-tuned": lambda e: UKFObservation(e, covariances=path),
         "adaptive (Sage-Husa R)": lambda e: UKFObservation(e, covariances="adaptive"),
         "oracle (true R, default Q)": lambda e: OracleUKFObservation(e),
+        "oracle R + tuned Q": lambda e: OracleUKFObservation(e, Q=tc.Q_diag),
         "fixed default": lambda e: UKFObservation(e, covariances="fixed"),
         f"tuned Q,R x{off:g}": lambda e: make_fixed_ukf(e, tc.Q_diag * off, tc.R_diag * off),
         f"tuned Q,R /{off:g}": lambda e: make_fixed_ukf(e, tc.Q_diag / off, tc.R_diag / off),
+        f"tuned Q x{off:g}": lambda e: make_fixed_ukf(e, tc.Q_diag * off, tc.R_diag),
+        f"tuned R x{off:g}": lambda e: make_fixed_ukf(e, tc.Q_diag, tc.R_diag * off),
     }
+    for name, other in (others or {}).items():
+        factories[name] = lambda e, p=str(other): UKFObservation(e, covariances=p)
     results = {name: _summary(fun.runs(fac)) for name, fac in factories.items()}
     naive = []
     for ep in episodes:
@@ -845,8 +867,44 @@ def run_from_args(args: argparse.Namespace) -> int:
     return 0
 
 
+def compare_main(argv: list[str] | None = None) -> int:
+    """``python -m ntsmc_gym.tuning compare [--tuned F] [--seeds ...]``: prints the table."""
+    parser = argparse.ArgumentParser(prog="python -m ntsmc_gym.tuning compare")
+    parser.add_argument("--tuned", default=str(tuned_path()), help="tuned-covariance JSON")
+    parser.add_argument("--seeds", type=int, nargs="+", default=list(range(100, 110)))
+    parser.add_argument("--robot", default="puma560")
+    parser.add_argument("--scenario", default="noise")
+    parser.add_argument("--episode-seconds", type=float, default=4.0)
+    parser.add_argument("--off-factor", type=float, default=100.0)
+    parser.add_argument(
+        "--also", nargs="*", default=[], metavar="NAME=PATH", help="more tuned files as rows"
+    )
+    args = parser.parse_args(argv)
+    others = {}
+    for item in args.also:
+        name, sep, path = item.partition("=")
+        if not sep:
+            parser.error(f"--also expects NAME=PATH, got {item!r}")
+        others[name] = path
+    res = compare_estimators(
+        args.tuned,
+        args.seeds,
+        args.robot,
+        args.scenario,
+        args.episode_seconds,
+        args.off_factor,
+        others,
+    )
+    print(comparison_table(res), end="")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
-    """``python -m ntsmc_gym.tuning ...`` (same options as ``ntsmc-gym tune-ukf``)."""
+    """``python -m ntsmc_gym.tuning [tune options]`` (as ``ntsmc-gym tune-ukf``) or
+    ``python -m ntsmc_gym.tuning compare [options]``."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["compare"]:
+        return compare_main(argv[1:])
     parser = argparse.ArgumentParser(prog="ntsmc-gym tune-ukf", description=__doc__.split("\n")[0])
     add_cli_arguments(parser)
     return run_from_args(parser.parse_args(argv))

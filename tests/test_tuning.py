@@ -210,3 +210,12 @@ def test_compare_estimators_smoke(tmp_path) -> None:
     assert res["MCSS-tuned"]["rmse_q"] < res["raw q / low-passed FD dq"]["rmse_q"]
     table = T.comparison_table(res)
     assert "| MCSS-tuned |" in table and "cost / oracle" in table
+
+
+def test_committed_tuned_file_loads() -> None:
+    path = T.tuned_path("puma560", "noise")
+    tc = load_tuned_covariances(path)
+    assert tc.Q_diag.shape == (12,) and tc.R_diag.shape == (6,)
+    assert tc.robot == "puma560" and tc.scenario == "noise" and tc.extra["cost_kind"] == "rmse"
+    # held-out seeds only in the evaluation: tuning seeds recorded in the file
+    assert set(tc.seeds).isdisjoint(range(100, 110))
