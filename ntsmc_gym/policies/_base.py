@@ -63,6 +63,13 @@ def _is_vec_env(env: Any) -> bool:
     return hasattr(env, "num_envs") and hasattr(env, "get_attr") and hasattr(env, "env_method")
 
 
+def _in_process(venv: Any) -> bool:
+    """True for a DummyVecEnv (possibly inside VecEnvWrappers): its envs live here."""
+    while hasattr(venv, "venv"):
+        venv = venv.venv
+    return hasattr(venv, "envs")
+
+
 def env_specs(env: Any) -> EnvSpecs:
     """Read layout, limits, nominal model and control period from a Gymnasium env (possibly
     wrapped) or an SB3 ``VecEnv``.
@@ -72,19 +79,19 @@ def env_specs(env: Any) -> EnvSpecs:
     ``env.unwrapped.control_dt``.
     VecEnv (decision): everything is read from sub-environment 0 through the VecEnv API, so
     it works for ``DummyVecEnv`` and ``SubprocVecEnv`` alike: ``get_attr("obs_layout")[0]``,
-    ``get_attr("robot")[0]``, ``get_attr("control_dt")[0]``, and
-    ``env_method("nominal_model", indices=[0])[0]``; if that model cannot be transferred
-    (a subprocess whose model does not pickle), the same nominal model is rebuilt from
-    ``robot.urdf_path`` (what ``ArmTrackingEnv.nominal_model`` does). All sub-environments
-    are assumed to share the robot.
+    ``get_attr("robot")[0]``, ``get_attr("control_dt")[0]``; the model is
+    ``env_method("nominal_model", indices=[0])[0]`` for an in-process ``DummyVecEnv``, and for
+    a subprocess VecEnv (whose Pinocchio model does not pickle) the same nominal model is
+    rebuilt here from ``robot.urdf_path`` (what ``ArmTrackingEnv.nominal_model`` does). All
+    sub-environments are assumed to share the robot.
     """
     if _is_vec_env(env):
         layout = env.get_attr("obs_layout", indices=[0])[0]
         robot = env.get_attr("robot", indices=[0])[0]
         control_dt = env.get_attr("control_dt", indices=[0])[0]
-        try:
+        if _in_process(env):
             model = env.env_method("nominal_model", indices=[0])[0]
-        except Exception:  # noqa: BLE001 - fall back to the documented equivalent
+        else:  # the Pinocchio model does not pickle: rebuild the same nominal model here
             model = NominalModel(robot.urdf_path)
         space = env.observation_space
     else:
