@@ -417,3 +417,29 @@ def export_baseline(run_dir: str | os.PathLike, dest: str | os.PathLike,
         }
     _atomic_json(dest / "train_config.json", record)
     return out
+
+
+def baselines_table(root: str | os.PathLike | None = None) -> str:
+    """Markdown table of the committed baselines, read from their ``train_config.json``."""
+    root = Path(root) if root is not None else Path(__file__).resolve().parent / "baselines"
+    lines = ["| algo | steps | wall time (s) | steps/s | n_envs | best eval at step | "
+             "best eval mean reward | best eval mean episode length (steps) | model.zip (kB) |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for algo in ALGOS:
+        f = root / algo / "train_config.json"
+        if not f.is_file():
+            continue
+        r = json.loads(f.read_text())
+        ev = r.get("evaluations", {})
+        rewards = ev.get("mean_reward", [])
+        if rewards:
+            i = int(np.argmax(rewards))
+            at, rew = ev["timesteps"][i], f"{rewards[i]:.1f}"
+            length = f"{ev['mean_ep_length'][i]:.0f}"
+        else:
+            at, rew, length = "-", "-", "-"
+        size = (root / algo / "model.zip").stat().st_size / 1024
+        wall = float(r["wall_time_s"])
+        lines.append(f"| {algo} | {r['timesteps']} | {wall:.0f} | {r['timesteps'] / wall:.0f} | "
+                     f"{r['config']['n_envs']} | {at} | {rew} | {length} | {size:.0f} |")
+    return "\n".join(lines)

@@ -157,8 +157,10 @@ def plot_comparison(rows: Sequence[Mapping[str, Any]], path: str | os.PathLike,
         ax.set_ylabel(label)
         if log:
             ax.set_yscale("log")
-    axes[0, 0].legend(fontsize=7, ncol=min(len(policies), 8), loc="upper left",
-                      bbox_to_anchor=(0, 1.35))
+    handles, names = axes[0, 0].get_legend_handles_labels()
+    fig.tight_layout(rect=(0, 0, 1, 0.95))
+    fig.legend(handles, names, loc="upper center", ncol=min(len(policies), 9), fontsize=8,
+               bbox_to_anchor=(0.5, 0.965))
     return _save(fig, path)
 
 
