@@ -251,3 +251,28 @@ def test_policies_do_not_use_info_and_are_deterministic():
             acts.append(np.array(seq))
             env.close()
         np.testing.assert_array_equal(acts[0], acts[1])
+
+
+def test_nn_ntsmc_converges_smoothly_on_the_exact_model():
+    """Exact model and velocities: the NN-NTSMC reaches the 1e-3 rad band from a 0.05 rad
+    error, and its sampling limit on the equivalent control removes the per-period limit
+    cycle of ``(q/p) B sig^{2-p/q}(ė)`` (infinite slope at ė = 0): 10x less torque variation
+    than the literal law, same accuracy."""
+    out = {}
+    for eq_limit in (0.5, None):
+        env = make_env(measure_velocity=True, initial_error=0.05, episode_seconds=1.0)
+        policy = make_policy("nn-ntsmc", env, eq_limit=eq_limit)
+        E, U, _ = run_episode(env, policy, seed=0)
+        out[eq_limit] = (np.abs(E[-250:]).max(), chattering(U[-250:], env.unwrapped.control_dt))
+        env.close()
+    assert out[0.5][0] < 1e-3 and out[None][0] < 1e-3, out
+    assert out[0.5][1] < 0.1 * out[None][1], out
+
+
+def test_defaults_also_track_the_ur5_through_the_ukf():
+    env = make_observer(make_env(robot="ur5", scenario="noise", episode_seconds=1.0),
+                        "adaptive")
+    for name in ("ctc", "ntsmc-sat", "nn-ntsmc"):
+        E, _, _ = run_episode(env, make_policy(name, env), seed=0)
+        assert np.sqrt(np.mean(E**2)) < 3e-3, (name, np.sqrt(np.mean(E**2)))
+    env.close()
