@@ -58,9 +58,14 @@ class NNNTSMCPolicy(ControllerPolicy):
 
     Control law (``e = q − q_d``, γ = p/q, B = diag β)::
 
-        s   = e + B⁻¹ sig^γ(ė)
-        τ   = M0(q)[q̈_d − (1/γ) B sig^{2−γ}(ė) − u_s] + C0(q, q̇) q̇ + G0(q)
-        u_s = Ŵᵀ h(z) + K_s s + k_r tanh(s / φ),      z_i = [e_i, ė_i]
+        s    = e + B⁻¹ sig^γ(ė)
+        τ    = M0(q)[q̈_d − a_eq − u_s] + C0(q, q̇) q̇ + G0(q)
+        a_eq = clip((1/γ) B sig^{2−γ}(ė), ±κ|ė|/Δt)      (κ = eq_limit; None: no clip)
+        u_s  = Ŵᵀ h(z) + K_s s + k_r tanh(s / φ),      z_i = [e_i, ė_i]
+
+    The clip is the sampled-data guard: ``(1/γ)B sig^{2−γ}`` has an infinite slope at ė = 0
+    and, held over a control period, would reverse ė every step (a limit cycle of the
+    torque); where the continuous law is realizable within one period it is unchanged.
 
     With M = M0 the closed loop is ``ṡ = N(ė)(M0⁻¹ρ − u_s)``, ``N = γ B⁻¹ diag|ė|^{γ−1}``;
     the network (per joint ``i``: Gaussian RBFs ``h_ij = exp(−‖z̄_i − c_j‖²/(2b²))`` on the
@@ -70,8 +75,9 @@ class NNNTSMCPolicy(ControllerPolicy):
     ``Ŵ̇_i = Γ h(z_i) N_i s_i − σ Γ Ŵ_i``), discretized by explicit Euler at the control
     period and projected onto ``‖Ŵ_i‖ ≤ w_max``::
 
-        Ŵ_i ← Π( Ŵ_i + Δt · Γ (h(z_i) N̄_i(ė_i) s_i − σ Ŵ_i) ),
-        N̄_i = γ β_i⁻¹ max(|ė_i|, ν)^{γ−1}
+        Ŵ_i ← Π( Ŵ_i + Δt · Γ_i (h(z_i) N̄_i(ė_i) s_i − σ Ŵ_i) ),
+        N̄_i = γ β_i⁻¹ max(|ė_i|, ν)^{γ−1},
+        Γ_i = Γ / (1 + σ̂²_Δs,i / noise_ref²)   (noise-aware rate, see the config)
 
     **The N(ė) factor is kept** (it is what cancels the cross term ``sᵀN W̃ᵀh`` in V̇;
     dropping it leaves ``sᵀ(I − N)W̃ᵀh``, of no sign), but floored at ``|ė| = ν``: exact N
