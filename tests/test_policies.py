@@ -276,3 +276,18 @@ def test_defaults_also_track_the_ur5_through_the_ukf():
         E, _, _ = run_episode(env, make_policy(name, env), seed=0)
         assert np.sqrt(np.mean(E**2)) < 3e-3, (name, np.sqrt(np.mean(E**2)))
     env.close()
+
+
+def test_bench_policies_smoke(capsys):
+    import json
+
+    from ntsmc_gym.bench import policies as bench
+
+    assert bench.main(["--steps", "20", "--repeats", "1", "--seeds", "0", "--seconds", "0.2",
+                       "--markdown"]) == 0
+    text = capsys.readouterr().out
+    out = json.loads(text[: text.index("\n\n|")])
+    assert set(out["timing"]["policies"]) == set(available_policies())
+    for m in out["timing"]["policies"].values():
+        assert m["fraction_of_control_period"] > 0 and m["ratio_to_rnea"] > 0
+    assert "| nn-ntsmc |" in text
