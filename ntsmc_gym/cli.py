@@ -121,7 +121,8 @@ def build_parser() -> argparse.ArgumentParser:
         tu.set_defaults(_tuning_error=str(exc))
 
     be = sub.add_parser("bench", help="run a benchmark (ntsmc_gym/bench/<NAME>.py)")
-    be.add_argument("name", help="benchmark name")
+    be.add_argument("name", nargs="?", default=None,
+                    help="benchmark name (omit to list them)")
     be.add_argument("bench_args", nargs=argparse.REMAINDER, help="arguments of the benchmark")
     return parser
 
@@ -197,7 +198,8 @@ def _cmd_bench(args: argparse.Namespace, argv: Sequence[str]) -> int:
         raise CLIError(f"benchmarks are unavailable: {exc}") from None
     if not hasattr(bench, "main"):
         raise CLIError("ntsmc_gym.bench has no main(argv)")
-    return int(bench.main([args.name, *args.bench_args]) or 0)
+    argv_b = [] if args.name is None else [args.name, *args.bench_args]
+    return int(bench.main(argv_b) or 0)
 
 
 def _check_observer(name: str) -> None:
