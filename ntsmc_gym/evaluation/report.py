@@ -105,7 +105,10 @@ def summary_table(rows: Sequence[Mapping[str, Any]], policies: Sequence[str],
         out[sc] = {}
         for pol in policies:
             sel = [r for r in rows if r["policy"] == pol and r["scenario"] == sc]
+            dur = [r["steps"] / r["planned_steps"] for r in sel if r.get("planned_steps")]
             cell: dict[str, Any] = {"episodes": len(sel),
+                                    "completed_fraction": (float(np.mean(dur)) if dur
+                                                           else float("nan")),
                                     "ended_early": sum(bool(r["terminated"]) for r in sel),
                                     "settled": sum(bool(r.get("settled")) for r in sel)}
             for key in METRICS:
@@ -175,9 +178,25 @@ def findings(summary: Mapping[str, Mapping[str, Mapping[str, Any]]], policies: S
                 parts.append(f"{word} {_pm(c, key)} vs {_pm(ref, key)}: "
                              f"{_ratio_text(a, b)}{sep}")
             early = (f"; {c['ended_early']}/{c['episodes']} of its episodes ended early "
-                     "(joint limit or non-finite state)" if c["ended_early"] else "")
+                     "(joint limit or non-finite state), after "
+                     f"{100 * c['completed_fraction']:.0f} % of the planned steps on average"
+                     if c["ended_early"] else "")
             out.append(f"On `{key_sc}`, **{p}** against **{main}**: " + "; ".join(parts)
                        + early + ".")
+    classical = [p for p in policies if p not in rl and p != main]
+    if main in policies and classical:
+        ref = summary[key_sc][main]
+        parts = []
+        for p in classical:
+            c = summary[key_sc][p]
+            a, b = ref["rmse"]["mean"], c["rmse"]["mean"]
+            if math.isfinite(a) and math.isfinite(b) and a > 0:
+                tag = "" if _clear(ref, c, "rmse") else ", within the spread"
+                parts.append(f"{p} {b / a:.2f}× (chattering "
+                             f"{c['chattering']['mean'] / ref['chattering']['mean']:.2f}×{tag})")
+        if parts:
+            out.append(f"On `{key_sc}`, tracking RMSE of the other controllers relative to "
+                       f"{main}'s: " + "; ".join(parts) + ".")
     for sc in scenarios:
         cells = summary[sc]
         ok = [p for p in policies if math.isfinite(cells[p]["rmse"]["mean"])]
