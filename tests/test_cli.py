@@ -24,7 +24,7 @@ def _read_csv(path):
 def test_evaluate_end_to_end(tmp_path, capsys):
     out = tmp_path / "ev"
     rc = main(["evaluate", "--policy", "nn-ntsmc", "--observer", "adaptive", "--scenario",
-               "full", "--episodes", "2", "--seed", "5", "--out", str(out), *TINY])
+               "full", "--episodes", "2", "--seed", "5", "--out", str(out), "--render", *TINY])
     assert rc == 0
     printed = capsys.readouterr().out
     assert "nn-ntsmc on full" in printed and "RMSE (rad)" in printed
@@ -35,6 +35,10 @@ def test_evaluate_end_to_end(tmp_path, capsys):
     assert data["summary"]["episodes"] == 2
     for name in ("tracking.png", "error.png", "torques.png", "estimation.png"):
         assert (out / name).stat().st_size > 1000
+    from PIL import Image
+
+    with Image.open(out / "episode.gif") as gif:
+        assert gif.n_frames >= 5 and gif.size == (320, 240)
 
 
 @pytest.fixture(scope="module")
