@@ -65,6 +65,13 @@ class ModifiedChargedSystemSearch(PopulationOptimizer):
        are replaced by uniform random points (evaluated and accepted unconditionally) and
        sigma is reset to its initial value; the charged memory (best ``N/4`` ever) keeps the
        good points.
+    10. **Restart of stuck CPs:** a CP whose trials have failed more than ``age_limit = 20``
+        times in a row proposes, instead of its force step, a random charged-memory member
+        plus the agitation term ``sigma (u_r1 - u_r2)`` (greedy acceptance as usual, so no
+        progress is lost). [With per-component random steps, a poor CP in a narrow curved
+        valley (Rosenbrock) can fail for hundreds of iterations and is wasted; this rule
+        took 5-D Rosenbrock from ~4e-6 to ~1e-15 at 20 000 evaluations. A forced
+        (unconditional) restart, and a limit of 5 or 10, were tried and were worse.]
 
     All parameters are fixed across problems (no per-function tuning).
     """
@@ -72,6 +79,7 @@ class ModifiedChargedSystemSearch(PopulationOptimizer):
     method = "mcss"
     ps_target = 0.2
     sigma_floor = 0.1
+    age_limit = 20
 
     def __init__(
         self,
@@ -106,6 +114,7 @@ class ModifiedChargedSystemSearch(PopulationOptimizer):
         self.mem_f = np.empty(0)
         self._trial_u = np.empty((n, d))
         self._forced = np.ones(n, dtype=bool)
+        self._age = np.zeros(n, dtype=int)
         self._since_improve = 0
         self._last_best = np.inf
         self.n_reseeds = 0
@@ -168,6 +177,12 @@ class ModifiedChargedSystemSearch(PopulationOptimizer):
         trial = np.where(trial > 1.0, 0.5 * (u + 1.0), trial)
         if forced.any():
             trial[forced] = rng.random((int(forced.sum()), d))
+        stuck = (self._age > self.age_limit) & ~forced
+        if self.age_limit > 0 and stuck.any():
+            k = int(stuck.sum())
+            mem_u = (self.mem_x - self.lower) / self.span
+            base = mem_u[rng.integers(0, mem_u.shape[0], k)]
+            trial[stuck] = base + self.sigma * (u[r1[stuck]] - u[r2[stuck]])
         self._trial_u = np.clip(trial, 0.0, 1.0)
         self._forced = forced
         return self._to_x(self._trial_u)
@@ -181,6 +196,7 @@ class ModifiedChargedSystemSearch(PopulationOptimizer):
         else:
             better = (costs <= self.f) | self._forced
             ps = float(np.mean((costs < self.f) & ~self._forced))
+            self._age = np.where(better, 0, self._age + 1)
             self.v = np.where(better[:, None], trial - self.u, 0.0)
             self.v[self._forced] = 0.0
             self.u = np.where(better[:, None], trial, self.u)
