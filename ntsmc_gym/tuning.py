@@ -265,6 +265,7 @@ class EpisodeRecord:
         infos: T+1 info dicts (truth).
         q, dq: (T+1, n) true state from ``info``.
         v_lp: (T+1, n) the controller's low-passed finite-difference velocity (naive dq).
+        q_slice: where the measured positions sit in ``obs``.
     """
 
     seed: int
@@ -277,6 +278,7 @@ class EpisodeRecord:
     q: np.ndarray
     dq: np.ndarray
     v_lp: np.ndarray
+    q_slice: slice
 
     @property
     def n_steps(self) -> int:
@@ -336,6 +338,7 @@ def record_episodes(
                     q=np.array([i["q"] for i in infos]),
                     dq=np.array([i["dq"] for i in infos]),
                     v_lp=np.array(vs),
+                    q_slice=env.unwrapped.obs_layout["q"],
                 )
             )
     finally:
@@ -449,7 +452,7 @@ def replay_estimator(
         # a filter that had to be re-initialized (numerical failure) counts as diverged
         reinit = int(_find_attr(wrapped, ("n_reinit",)) or 0)
         diverged = reinit > 0 or not (np.all(np.isfinite(q_hat)) and np.all(np.isfinite(dq_hat)))
-    except (FloatingPointError, np.linalg.LinAlgError, ValueError, OverflowError):
+    except (FloatingPointError, np.linalg.LinAlgError, OverflowError):
         t = episode.n_steps + 1
         q_hat = np.full((t, n), np.nan)
         dq_hat = np.full((t, n), np.nan)
@@ -493,8 +496,8 @@ def episode_metrics(episode: EpisodeRecord, run: dict[str, Any]) -> dict[str, fl
 
 
 def episode_layout_q(episode: EpisodeRecord) -> slice:
-    n = episode.q.shape[1]
-    return slice(0, n)  # ArmTracking puts the measured q first (obs_layout["q"])
+    """Slice of the measured positions in ``episode.obs``."""
+    return episode.q_slice
 
 
 # ====================================================================== the cost
@@ -791,7 +794,7 @@ def compare_estimators(
     naive = []
     for ep in episodes:
         run = {
-            "q_hat": ep.obs[:, :n].astype(float),
+            "q_hat": ep.obs[:, ep.q_slice].astype(float),
             "dq_hat": ep.v_lp,
             "nis": np.array([]),
             "diverged": False,
