@@ -225,8 +225,9 @@ def findings(summary: Mapping[str, Mapping[str, Mapping[str, Any]]], policies: S
     early = [f"{p} on {sc} ({summary[sc][p]['ended_early']}/{summary[sc][p]['episodes']})"
              for sc in scenarios for p in policies if summary[sc][p]["ended_early"]]
     if early:
-        out.append("Episodes that ended early (scored with the last error held to the planned "
-                   "end): " + ", ".join(early) + ".")
+        out.append("Episodes that ended early (tracking metrics hold the last error to the "
+                   "planned end; effort and chattering cover only the steps run): "
+                   + ", ".join(early) + ".")
     else:
         out.append("No episode ended early (no joint-limit or non-finite termination).")
     unsettled = [f"{p} on {sc} ({summary[sc][p]['episodes'] - summary[sc][p]['settled']}/"
