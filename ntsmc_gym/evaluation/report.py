@@ -244,6 +244,21 @@ def findings(summary: Mapping[str, Mapping[str, Mapping[str, Any]]], policies: S
     return out
 
 
+def _git_revision() -> str:
+    """``<commit>`` (+ ``, uncommitted changes in ntsmc_gym/``) of the package's checkout."""
+    import subprocess
+
+    root = Path(__file__).resolve().parents[2]
+    try:
+        rev = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=root, text=True,
+                             capture_output=True, timeout=10, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--", "ntsmc_gym"], cwd=root,
+                               text=True, capture_output=True, timeout=10).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return "unknown revision"
+    return f"commit {rev}" + (" with uncommitted changes in ntsmc_gym/" if dirty else "")
+
+
 def markdown_report(rows: Sequence[Mapping[str, Any]], policies: Sequence[str],
                     scenarios: Sequence[str], settings: EvalSettings, seeds: Sequence[int],
                     command: str, wall_time_s: float, images: Mapping[str, Sequence[str]],
@@ -256,7 +271,7 @@ def markdown_report(rows: Sequence[Mapping[str, Any]], policies: Sequence[str],
         f"Produced by `{command}` in {wall_time_s:.0f} s of wall time ({workers} worker"
         f"{'s' if workers > 1 else ''}, {platform.processor() or platform.machine()}, "
         f"{os.cpu_count()} CPUs, Python {sys.version.split()[0]}), "
-        f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}.",
+        f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, {_git_revision()}.",
         "",
         f"- Robot `{settings.robot}`; observer `{settings.observer}` for every policy (the "
         "same state estimator for all, so the comparison is fair).",
