@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from .predictors import RL_BASELINES, describe_policy, validate_policy_name
+from .predictors import BASELINE_DIR, RL_BASELINES, describe_policy, validate_policy_name
 from .runner import EpisodeTask, EpisodeTrace, EvalSettings, make_env, run_episode, run_tasks
 from .runner import summarize as _summarize
 
@@ -171,8 +171,10 @@ def findings(summary: Mapping[str, Mapping[str, Mapping[str, Any]]], policies: S
         for p in rl:
             c = summary[key_sc][p]
             parts = []
+            short = " over the steps run" if c["ended_early"] else ""
             for key, word in (("rmse", "tracking RMSE"), ("max_abs_error", "max |e|"),
-                              ("effort", "effort"), ("chattering", "chattering")):
+                              ("effort", f"effort{short}"),
+                              ("chattering", f"chattering{short}")):
                 a, b = ref[key]["mean"], c[key]["mean"]
                 sep = "" if _clear(ref, c, key) else " (within the spread over seeds)"
                 parts.append(f"{word} {_pm(c, key)} vs {_pm(ref, key)}: "
@@ -191,7 +193,7 @@ def findings(summary: Mapping[str, Mapping[str, Mapping[str, Any]]], policies: S
             c = summary[key_sc][p]
             a, b = ref["rmse"]["mean"], c["rmse"]["mean"]
             if math.isfinite(a) and math.isfinite(b) and a > 0:
-                tag = "" if _clear(ref, c, "rmse") else ", within the spread"
+                tag = "" if _clear(ref, c, "rmse") else ", RMSE difference within the spread"
                 parts.append(f"{p} {b / a:.2f}× (chattering "
                              f"{c['chattering']['mean'] / ref['chattering']['mean']:.2f}×{tag})")
         if parts:
@@ -200,14 +202,17 @@ def findings(summary: Mapping[str, Mapping[str, Mapping[str, Any]]], policies: S
     for sc in scenarios:
         cells = summary[sc]
         ok = [p for p in policies if math.isfinite(cells[p]["rmse"]["mean"])]
+        full = [p for p in ok if cells[p]["ended_early"] == 0]
         if not ok:
             continue
         best = min(ok, key=lambda p: cells[p]["rmse"]["mean"])
         worst = max(ok, key=lambda p: cells[p]["rmse"]["mean"])
-        calm = min(ok, key=lambda p: cells[p]["chattering"]["mean"])
         line = (f"`{sc}`: lowest tracking RMSE **{best}** ({_pm(cells[best], 'rmse')} rad), "
-                f"highest **{worst}** ({_pm(cells[worst], 'rmse')} rad); least chattering "
-                f"**{calm}** ({_pm(cells[calm], 'chattering')} N·m/s)")
+                f"highest **{worst}** ({_pm(cells[worst], 'rmse')} rad)")
+        if full:
+            calm = min(full, key=lambda p: cells[p]["chattering"]["mean"])
+            line += (f"; least chattering among the policies that completed every episode "
+                     f"**{calm}** ({_pm(cells[calm], 'chattering')} N·m/s)")
         if main in ok and best != main:
             rank = sorted(ok, key=lambda p: cells[p]["rmse"]["mean"]).index(main) + 1
             line += f"; {main} ranks {rank}/{len(ok)} on RMSE"
@@ -283,6 +288,22 @@ def markdown_report(rows: Sequence[Mapping[str, Any]], policies: Sequence[str],
         "summed over joints, predict time = `predict` only, mean per step).",
         "- Values are mean ± std over the seeds (population std). `results.csv` has one row per "
         "policy, scenario and seed.",
+    ]
+    budgets = []
+    for p in policies:
+        rec = BASELINE_DIR / p / "train_config.json"
+        if p in RL_BASELINES and rec.is_file():
+            try:
+                r = json.loads(rec.read_text())
+                budgets.append(f"{p} {int(r['timesteps'])} steps "
+                               f"({float(r['wall_time_s']):.0f} s)")
+            except (ValueError, KeyError, TypeError):
+                continue
+    if budgets:
+        lines.append("- RL baselines: the committed checkpoints `ntsmc_gym/baselines/<algo>/`, "
+                     "trained on `full` with the adaptive UKF for " + ", ".join(budgets)
+                     + " (docs/baselines.md).")
+    lines += [
         "",
         "## Findings (generated from the numbers below)",
         "",
