@@ -110,6 +110,7 @@ class ArmTrackingEnv(gym.Env):
         self._lo = self.robot.joint_limits[:, 0]
         self._hi = self.robot.joint_limits[:, 1]
         self._viscous = config.viscous_friction * self._tau_max
+        self._has_viscous = bool(self._viscous.any())
         self._coulomb = config.coulomb_friction * self._tau_max
         self._ee_force = np.asarray(self._dist_cfg.ee_force, dtype=float)
         self._has_ee_force = bool(np.any(self._ee_force != 0.0))
@@ -239,12 +240,12 @@ class ArmTrackingEnv(gym.Env):
         a = np.asarray(action, dtype=float)
         if a.shape != (self.n_joints,):
             raise ValueError(f"action must have shape ({self.n_joints},), got {a.shape}")
-        if not np.isfinite(a).all():
+        if not math.isfinite(float(a @ a)) and not np.isfinite(a).all():
             raise ValueError(f"action must be finite, got {a.tolist()}")
         a = np.minimum(np.maximum(a, -1.0), 1.0)
         tau_cmd = a * self._tau_max
         c, body, ids = self._client, self._body, self._joint_ids
-        viscous = self._viscous if self._viscous.any() else None
+        viscous = self._viscous if self._has_viscous else None
         ee_force = self._has_ee_force
         torque_mode = pb.TORQUE_CONTROL
         for _ in range(self.substeps):
