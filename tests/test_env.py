@@ -263,3 +263,15 @@ def test_make_close_cycles_leave_no_connections():
     assert not any(pb.isConnected(physicsClientId=c) for c in set(ids))
     # Connection ids are reused, so nothing accumulates.
     assert len(set(ids)) <= 2
+
+
+@pytest.mark.parametrize("robot,armature", [("puma560", True), ("puma560", False), ("ur5", None)])
+def test_plant_loads_without_inertia_warnings(capfd, robot, armature):
+    # PyBullet prints (at C level) and zeroes a tensor that violates the triangle inequality.
+    env = gym.make(ntsmc_gym.ENV_ID, robot=robot, armature=armature)
+    try:
+        env.reset(seed=0)
+    finally:
+        env.close()
+    out, err = capfd.readouterr()
+    assert "inertia" not in (out + err).lower()
