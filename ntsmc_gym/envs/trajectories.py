@@ -18,31 +18,9 @@ Reference = Callable[[float], tuple[np.ndarray, np.ndarray, np.ndarray]]
 
 
 @dataclass
-class SineReference:
-    """``q_d = c + A sin(2π f t + φ)`` per joint."""
-
-    center: np.ndarray
-    amplitude: np.ndarray
-    frequency: np.ndarray  # Hz
-    phase: np.ndarray
-
-    def __call__(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        w = 2.0 * np.pi * self.frequency
-        arg = w * t + self.phase
-        s, c = np.sin(arg), np.cos(arg)
-        return (
-            self.center + self.amplitude * s,
-            self.amplitude * w * c,
-            -self.amplitude * w * w * s,
-        )
-
-    def sample(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        return self(np.asarray(times, dtype=float)[:, None])
-
-
-@dataclass
 class MultiSineReference:
-    """Sum of sines per joint: arrays of shape (n, k)."""
+    """``q_d = c + Σ_k A_k sin(2π f_k t + φ_k)`` per joint; ``amplitude``, ``frequency`` (Hz)
+    and ``phase`` have shape (n, k). The plain sine reference is the case k = 1."""
 
     center: np.ndarray
     amplitude: np.ndarray
@@ -50,14 +28,8 @@ class MultiSineReference:
     phase: np.ndarray
 
     def __call__(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        w = 2.0 * np.pi * self.frequency
-        arg = w * t + self.phase
-        s, c = np.sin(arg), np.cos(arg)
-        return (
-            self.center + (self.amplitude * s).sum(axis=1),
-            (self.amplitude * w * c).sum(axis=1),
-            (-self.amplitude * w * w * s).sum(axis=1),
-        )
+        q, dq, ddq = self.sample(np.array([t], dtype=float))
+        return q[0], dq[0], ddq[0]
 
     def sample(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         t = np.asarray(times, dtype=float)[:, None, None]
@@ -150,7 +122,7 @@ def make_reference(
         amp = np.minimum(rng.uniform(*config.amplitude, size=n), room)
         freq = rng.uniform(*config.frequency, size=n)
         phase = rng.uniform(0.0, 2 * np.pi, size=n)
-        return SineReference(home.copy(), amp, freq, phase)
+        return MultiSineReference(home.copy(), amp[:, None], freq[:, None], phase[:, None])
     if config.kind == "multisine":
         k = config.n_components
         amp = rng.uniform(*config.amplitude, size=(n, k)) / k
