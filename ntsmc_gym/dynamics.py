@@ -2,7 +2,7 @@
 
 This is what a control engineer has: the URDF's nominal kinematics and inertias, no payload,
 no friction, no disturbance. Controllers and observers get it from
-``env.unwrapped.nominal_model()``; they never see the plant's true parameters.
+``task_spec(env).nominal_model()``; they never see the plant's true parameters.
 
 Every method accepts one vector of shape (n,) or a batch of shape (B, n) and returns arrays
 of matching leading shape. Units: rad, rad/s, rad/s², N·m.
@@ -22,6 +22,8 @@ class NominalModel:
         integration_dt: the largest internal step of :meth:`step`, s. The environment passes
             the plant's physics period so that one nominal step reproduces one plant step.
         gravity: (3,) world gravity, m/s² (PyBullet's frame: z up).
+        armature: (n,) reflected rotor inertia per joint, kg·m² (``model.armature``: a
+            diagonal term added to the mass matrix), or ``None`` for none.
     """
 
     def __init__(
@@ -29,6 +31,7 @@ class NominalModel:
         urdf_path: str,
         integration_dt: float = 1e-3,
         gravity: tuple[float, float, float] = (0.0, 0.0, -9.81),
+        armature: tuple[float, ...] | np.ndarray | None = None,
     ) -> None:
         if integration_dt <= 0 or not np.isfinite(integration_dt):
             raise ValueError(f"integration_dt must be positive, got {integration_dt!r}")
@@ -43,6 +46,12 @@ class NominalModel:
                 " are not supported by the nominal model"
             )
         self.integration_dt = float(integration_dt)
+        if armature is not None:
+            arm = np.asarray(armature, dtype=float)
+            if arm.shape != (self.n,) or not np.all(np.isfinite(arm)) or np.any(arm < 0):
+                raise ValueError(f"armature must be {self.n} finite values >= 0, got {armature!r}")
+            self.model.armature = arm
+            self.data = self.model.createData()
         self._zeros = np.zeros(self.n)
         # Batched forward dynamics: Pinocchio's C++ loop over configurations (column-major).
         self._pool = pin.ModelPool(self.model, 1)

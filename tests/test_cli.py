@@ -10,8 +10,8 @@ import types
 import numpy as np
 import pytest
 
-from ntsmc_gym.cli import main
-from ntsmc_gym.evaluation import CSV_COLUMNS
+from ntsmc_gym.apps.cli import main
+from ntsmc_gym.apps.evaluation import CSV_COLUMNS
 
 TINY = ["--episode-seconds", "0.2"]
 
@@ -120,14 +120,14 @@ def test_tune_ukf_tiny_budget(tmp_path, capsys):
 
 def test_bench_dispatches_to_bench_main(monkeypatch):
     seen = {}
-    fake = types.ModuleType("ntsmc_gym.bench")
+    fake = types.ModuleType("ntsmc_gym.apps.bench")
 
     def fake_main(argv):
         seen["argv"] = argv
         return 0
 
     fake.main = fake_main
-    monkeypatch.setitem(sys.modules, "ntsmc_gym.bench", fake)
+    monkeypatch.setitem(sys.modules, "ntsmc_gym.apps.bench", fake)
     import ntsmc_gym
 
     monkeypatch.setattr(ntsmc_gym, "bench", fake, raising=False)

@@ -8,7 +8,7 @@ import zipfile
 import numpy as np
 import pytest
 
-from ntsmc_gym.evaluation import (
+from ntsmc_gym.apps.evaluation import (
     CSV_COLUMNS,
     EpisodeTask,
     EvalSettings,
@@ -30,7 +30,7 @@ from ntsmc_gym.evaluation import (
     write_csv,
     write_json,
 )
-from ntsmc_gym.evaluation.runner import EpisodeTrace
+from ntsmc_gym.apps.evaluation.runner import EpisodeTrace
 
 SHORT = EvalSettings(episode_seconds=0.2)
 METRIC_KEYS = [c for c in CSV_COLUMNS if c not in ("policy", "scenario", "seed", "step_time_us")]
@@ -159,7 +159,7 @@ def sb3_checkpoint(tmp_path_factory):
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
-    from ntsmc_gym.training import make_env_fn, vecnormalize_path
+    from ntsmc_gym.apps.training import make_env_fn, vecnormalize_path
 
     d = tmp_path_factory.mktemp("ckpt")
     venv = VecNormalize(DummyVecEnv([make_env_fn({"scenario": "full", "episode_seconds": 0.1},

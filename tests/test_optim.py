@@ -243,7 +243,7 @@ def test_ask_tell_protocol(method: str) -> None:
 
 
 def test_bench_main_writes_table(tmp_path) -> None:
-    from ntsmc_gym.bench import optim as bench
+    from ntsmc_gym.apps.bench import optim as bench
 
     out = tmp_path / "table.md"
     rc = bench.main(

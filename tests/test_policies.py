@@ -12,7 +12,7 @@ from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 import ntsmc_gym  # noqa: F401  (registers the env id)
-from ntsmc_gym.evaluation.metrics import chattering
+from ntsmc_gym.apps.evaluation.metrics import chattering
 from ntsmc_gym.policies import (
     NNNTSMCPolicy,
     NTSMCPolicy,
@@ -281,7 +281,7 @@ def test_defaults_also_track_the_ur5_through_the_ukf():
 def test_bench_policies_smoke(capsys):
     import json
 
-    from ntsmc_gym.bench import policies as bench
+    from ntsmc_gym.apps.bench import policies as bench
 
     assert bench.main(["--steps", "20", "--repeats", "1", "--seeds", "0", "--seconds", "0.2",
                        "--markdown"]) == 0

@@ -8,8 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from ntsmc_gym.evaluation import EpisodeTask, EvalSettings, SB3Predictor, check_checkpoint, run_task
-from ntsmc_gym.training import (
+from ntsmc_gym.apps.evaluation import EpisodeTask, EvalSettings, SB3Predictor, check_checkpoint, run_task
+from ntsmc_gym.apps.training import (
     TrainConfig,
     export_baseline,
     replay_buffer_path,

@@ -1,4 +1,4 @@
-"""UKF covariance tuning with MCSS (ntsmc_gym.tuning): short episodes, tiny budgets."""
+"""UKF covariance tuning with MCSS (ntsmc_gym.apps.tuning): short episodes, tiny budgets."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import ntsmc_gym  # noqa: F401 - registers the env id
-from ntsmc_gym import tuning as T
+from ntsmc_gym.apps import tuning as T
 from ntsmc_gym.wrappers import UKFObservation, load_tuned_covariances
 
 SECONDS = 0.4

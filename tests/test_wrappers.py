@@ -299,7 +299,7 @@ def test_make_observer_names_and_bad_inputs(tmp_path):
 
 def test_bench_ukf_agrees_with_filterpy_on_the_arm(capsys):
     """The 12-state arm UKF (batched nominal model) equals filterpy's to round-off."""
-    from ntsmc_gym.bench.ukf import main
+    from ntsmc_gym.apps.bench.ukf import main
 
     assert main(["--steps", "20", "--repeats", "1"]) == 0
     out = json.loads(capsys.readouterr().out)

@@ -21,6 +21,7 @@ from ntsmc_gym.envs.noise import MeasurementNoise
 from ntsmc_gym.envs.scenarios import ArmTrackingConfig
 from ntsmc_gym.envs.trajectories import make_reference, sample_reference
 from ntsmc_gym.robots import RobotSpec, load_robot
+from ntsmc_gym.spec import APPLIED_TORQUE_KEY, ArmTaskSpec, NominalModelFactory
 
 
 class ArmTrackingEnv(gym.Env):
@@ -114,8 +115,16 @@ class ArmTrackingEnv(gym.Env):
         self._coulomb = config.coulomb_friction * self._tau_max
         self._ee_force = np.asarray(self._dist_cfg.ee_force, dtype=float)
         self._has_ee_force = bool(np.any(self._ee_force != 0.0))
-        self._nominal: NominalModel | None = None
         self._zero = np.zeros(n)
+        #: the published task contract (:mod:`ntsmc_gym.spec`); wrappers update its layout
+        self.task_spec = ArmTaskSpec(
+            robot=self.robot.name, urdf_path=self.robot.urdf_path, n_joints=n,
+            obs_layout=self.obs_layout, obs_dim=int(self.observation_space.shape[0]),
+            control_dt=self.control_dt, physics_dt=self.physics_dt, max_steps=self.max_steps,
+            torque_limits=self._tau_max, joint_limits=self.robot.joint_limits,
+            home=self.robot.home,
+            model_factory=NominalModelFactory(self.robot.urdf_path, self.physics_dt),
+        )
 
         self._client = -1
         if render_mode == "human" and os.name == "posix" and not os.environ.get("DISPLAY"):
@@ -134,10 +143,8 @@ class ArmTrackingEnv(gym.Env):
 
     # ------------------------------------------------------------------ public helpers
     def nominal_model(self) -> NominalModel:
-        """The designer's model: Pinocchio from the URDF without the scenario's changes."""
-        if self._nominal is None:
-            self._nominal = NominalModel(self.robot.urdf_path, integration_dt=self.physics_dt)
-        return self._nominal
+        """The designer's model (``task_spec.nominal_model()``; a convenience for users)."""
+        return self.task_spec.nominal_model()
 
     def action_to_torque(self, action: np.ndarray) -> np.ndarray:
         """Normalized action(s) (..., n) -> applied joint torques, N·m (clipped)."""
@@ -317,7 +324,7 @@ class ArmTrackingEnv(gym.Env):
             "dq": self._dq,
             "q_ref": q_ref,
             "dq_ref": dq_ref,
-            "tau": self._tau,
+            APPLIED_TORQUE_KEY: self._tau,
             "tau_dist": self._tau_dist,
             "noise_std": self._zq_std[k],
             "velocity_noise_std": vstd,

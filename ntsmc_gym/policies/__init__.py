@@ -6,7 +6,7 @@ NTSMC with ``sign`` switching, ``"ntsmc-sat"`` NTSMC with ``sat``, ``"nn-ntsmc"`
 NN-NTSMC. Each runs under ``stable_baselines3.common.evaluation.evaluate_policy``.
 """
 
-from ._base import ControllerPolicy, EnvSpecs, env_specs, sig
+from ._base import ControllerPolicy, sig
 from .classical import ComputedTorquePolicy, CTCConfig, PDGravityConfig, PDGravityPolicy
 from .nn_ntsmc import NNNTSMCConfig, NNNTSMCPolicy
 from .registry import POLICIES, available_policies, make_policy
@@ -24,7 +24,6 @@ __all__ = [
     "CTCConfig",
     "ComputedTorquePolicy",
     "ControllerPolicy",
-    "EnvSpecs",
     "NNNTSMCConfig",
     "NNNTSMCPolicy",
     "NTSMCConfig",
@@ -35,7 +34,6 @@ __all__ = [
     "SMCPolicy",
     "available_policies",
     "check_exponents",
-    "env_specs",
     "make_policy",
     "reaching_time_bound",
     "sig",

@@ -13,14 +13,13 @@ sense); ``predict`` returns ``state`` unchanged (``None`` under ``evaluate_polic
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import numpy as np
 
-from ntsmc_gym.dynamics import NominalModel
+from ntsmc_gym.spec import ArmTaskSpec, task_spec
 
-__all__ = ["ControllerPolicy", "EnvSpecs", "env_specs", "per_joint", "sig"]
+__all__ = ["ControllerPolicy", "per_joint", "sig"]
 
 
 def sig(x: np.ndarray, a: float) -> np.ndarray:
@@ -43,78 +42,6 @@ def per_joint(name: str, value: Any, n: int, *, positive: bool = True,
     return arr
 
 
-@dataclass
-class EnvSpecs:
-    """What a controller needs from the environment (never its true state or parameters).
-
-    ``obs_layout`` name -> slice; ``torque_limits`` (n,) N·m; ``model`` the nominal model;
-    ``control_dt`` s; ``home`` (n,) rad, the robot's home pose (used to scale default gains).
-    """
-
-    obs_layout: dict[str, slice]
-    torque_limits: np.ndarray
-    model: NominalModel
-    control_dt: float
-    home: np.ndarray
-    obs_dim: int | None = None
-
-
-def _is_vec_env(env: Any) -> bool:
-    return hasattr(env, "num_envs") and hasattr(env, "get_attr") and hasattr(env, "env_method")
-
-
-def _in_process(venv: Any) -> bool:
-    """True for a DummyVecEnv (possibly inside VecEnvWrappers): its envs live here."""
-    while hasattr(venv, "venv"):
-        venv = venv.venv
-    return hasattr(venv, "envs")
-
-
-def env_specs(env: Any) -> EnvSpecs:
-    """Read layout, limits, nominal model and control period from a Gymnasium env (possibly
-    wrapped) or an SB3 ``VecEnv``.
-
-    Gymnasium env: ``env.get_wrapper_attr("obs_layout")`` (the outermost layout, e.g. the UKF
-    wrapper's), ``env.unwrapped.robot``, ``env.unwrapped.nominal_model()``,
-    ``env.unwrapped.control_dt``.
-    VecEnv (decision): everything is read from sub-environment 0 through the VecEnv API, so
-    it works for ``DummyVecEnv`` and ``SubprocVecEnv`` alike: ``get_attr("obs_layout")[0]``,
-    ``get_attr("robot")[0]``, ``get_attr("control_dt")[0]``; the model is
-    ``env_method("nominal_model", indices=[0])[0]`` for an in-process ``DummyVecEnv``, and for
-    a subprocess VecEnv (whose Pinocchio model does not pickle) the same nominal model is
-    rebuilt here from ``robot.urdf_path`` (what ``ArmTrackingEnv.nominal_model`` does). All
-    sub-environments are assumed to share the robot.
-    """
-    if _is_vec_env(env):
-        layout = env.get_attr("obs_layout", indices=[0])[0]
-        robot = env.get_attr("robot", indices=[0])[0]
-        control_dt = env.get_attr("control_dt", indices=[0])[0]
-        if _in_process(env):
-            model = env.env_method("nominal_model", indices=[0])[0]
-        else:  # the Pinocchio model does not pickle: rebuild the same nominal model here
-            model = NominalModel(robot.urdf_path)
-        space = env.observation_space
-    else:
-        try:
-            layout = env.get_wrapper_attr("obs_layout")
-        except AttributeError:
-            raise ValueError("env has no obs_layout: expected ntsmc_gym/ArmTracking-v0 "
-                             "(possibly wrapped) or a VecEnv of it") from None
-        base = env.unwrapped
-        for attr in ("robot", "nominal_model", "control_dt"):
-            if not hasattr(base, attr):
-                raise ValueError(f"env.unwrapped lacks {attr!r}: expected ArmTrackingEnv")
-        robot = base.robot
-        control_dt = base.control_dt
-        model = base.nominal_model()
-        space = env.observation_space
-    n = int(model.n)
-    home = np.asarray(getattr(robot, "home", np.zeros(n)), dtype=float)
-    obs_dim = int(space.shape[0]) if getattr(space, "shape", None) else None
-    return EnvSpecs(dict(layout), np.asarray(robot.torque_limits, dtype=float), model,
-                    float(control_dt), home, obs_dim)
-
-
 class ControllerPolicy:
     """Base class: SB3 predictor protocol, batching, per-environment memory.
 
@@ -123,7 +50,8 @@ class ControllerPolicy:
     :meth:`_allocate` / :meth:`_reset_envs`.
 
     Args:
-        specs: :class:`EnvSpecs` (use :meth:`from_env`).
+        specs: the task contract, :class:`~ntsmc_gym.spec.ArmTaskSpec` (use :meth:`from_env`);
+            the policy reads nothing else of the environment.
         config: the subclass's config dataclass instance (defaults if ``None``).
     """
 
@@ -131,7 +59,9 @@ class ControllerPolicy:
     name: ClassVar[str] = "controller"
     needs_velocity: ClassVar[bool] = True
 
-    def __init__(self, specs: EnvSpecs, config: Any = None) -> None:
+    def __init__(self, specs: ArmTaskSpec, config: Any = None) -> None:
+        if not isinstance(specs, ArmTaskSpec):
+            raise ValueError(f"specs must be an ArmTaskSpec, got {type(specs).__name__}")
         self.specs = specs
         self.config = self.config_class() if config is None else config
         if not isinstance(self.config, self.config_class):
@@ -147,12 +77,12 @@ class ControllerPolicy:
                 f"(layout keys {sorted(lay)}): create the env with measure_velocity=True or wrap "
                 "it with a state observer, e.g. ntsmc_gym.wrappers.make_observer(env, 'adaptive')"
             )
-        self.model = specs.model
-        self.n = int(self.model.n)
+        self.model = specs.nominal_model()
+        self.n = int(specs.n_joints)
         self.dt = float(specs.control_dt)
         self.torque_limits = per_joint("torque_limits", specs.torque_limits, self.n)
         self._slices = {k: lay[k] for k in ("q", "dq", "q_ref", "dq_ref", "ddq_ref") if k in lay}
-        self._obs_dim = specs.obs_dim
+        self._obs_dim = int(specs.obs_dim)
         self._n_envs: int | None = None
         self._sliding: np.ndarray | None = None
         self._setup()
@@ -160,8 +90,9 @@ class ControllerPolicy:
     # ------------------------------------------------------------------ construction
     @classmethod
     def from_env(cls, env: Any, config: Any = None, **params: Any) -> ControllerPolicy:
-        """Build from an env (Gymnasium, possibly wrapped, or a VecEnv; see
-        :func:`env_specs`). ``params`` are fields of the config dataclass."""
+        """Build from an env (Gymnasium, possibly wrapped, or a VecEnv) through its task
+        contract (:func:`ntsmc_gym.spec.task_spec`). ``params`` are fields of the config
+        dataclass."""
         if config is not None and params:
             raise ValueError(f"pass either config or keyword gains, not both: {sorted(params)}")
         if config is None:
@@ -171,7 +102,7 @@ class ControllerPolicy:
                 raise ValueError(f"unknown {cls.__name__} parameter(s) {unknown}; "
                                  f"valid: {sorted(names)}")
             config = cls.config_class(**params)
-        return cls(env_specs(env), config)
+        return cls(task_spec(env), config)
 
     # ------------------------------------------------------------------ subclass hooks
     def _setup(self) -> None:

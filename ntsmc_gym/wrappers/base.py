@@ -2,8 +2,9 @@
 
 An estimator wrapper sits on ``ntsmc_gym/ArmTracking-v0`` (possibly already wrapped), reads
 the measured part of each observation (``obs_layout["q"]`` and ``obs_layout["dq"]`` if
-present) and the torque actually applied (``env.unwrapped.action_to_torque(action)``), and
-returns ``[q_hat, dq_hat, q_ref, dq_ref, ddq_ref]`` (float32, ``5 n``) with its own
+present) and the torque actually applied over the last control period
+(``info[APPLIED_TORQUE_KEY]``, published by the env: action wrappers anywhere in the stack keep
+the estimate in sync), and returns ``[q_hat, dq_hat, q_ref, dq_ref, ddq_ref]`` (float32, ``5 n``) with its own
 ``obs_layout``.  It is a ``gymnasium.Wrapper`` rather than an ``ObservationWrapper`` because
 the estimate needs the action.
 """
@@ -16,45 +17,36 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from ntsmc_gym.spec import APPLIED_TORQUE_KEY, ArmTaskSpec, task_spec
+
 __all__ = ["EstimatorObservation", "OUTPUT_KEYS"]
 
 OUTPUT_KEYS = ("q", "dq", "q_ref", "dq_ref", "ddq_ref")
-
-
-def _slice_len(s: slice) -> int:
-    return len(range(*s.indices(1 << 30)))
 
 
 class EstimatorObservation(gym.Wrapper, gym.utils.RecordConstructorArgs):
     """Base class: layout bookkeeping, reset/step plumbing. Subclasses implement
     :meth:`_start` (first measurement) and :meth:`_advance` (one control period).
 
-    Subclasses call ``gym.utils.RecordConstructorArgs.__init__(self, **their_kwargs)`` first,
-    so that ``env.spec`` can recreate the wrapper (gymnasium's ``check_env`` does).
+    It reads only the inner env's :class:`~ntsmc_gym.spec.ArmTaskSpec` and publishes its own
+    (``task_spec``, with the estimator's layout). Subclasses call
+    ``gym.utils.RecordConstructorArgs.__init__(self, **their_kwargs)`` first, so that
+    ``env.spec`` can recreate the wrapper (gymnasium's ``check_env`` does).
     """
 
     def __init__(self, env: gym.Env) -> None:
         super().__init__(env)
-        try:
-            layout = env.get_wrapper_attr("obs_layout")
-        except AttributeError:
-            raise ValueError("env has no obs_layout: expected ntsmc_gym/ArmTracking-v0") from None
-        for key in ("q", "q_ref", "dq_ref", "ddq_ref"):
-            if key not in layout:
-                raise ValueError(f"env obs_layout lacks {key!r}: got keys {sorted(layout)}")
-        base = env.unwrapped
-        for attr in ("action_to_torque", "nominal_model", "control_dt"):
-            if not hasattr(base, attr):
-                raise ValueError(f"env.unwrapped lacks {attr!r}: expected ArmTrackingEnv")
-        self._in_layout = dict(layout)
-        self.n = _slice_len(layout["q"])
-        self.measures_velocity = "dq" in layout
-        self.control_dt = float(base.control_dt)
-        self._to_torque = base.action_to_torque
+        inner = task_spec(env)
+        self._in_layout = dict(inner.obs_layout)
+        self.n = inner.n_joints
+        self.measures_velocity = inner.measures_velocity
+        self.control_dt = float(inner.control_dt)
         n = self.n
         #: layout of the observations this wrapper returns (name -> slice)
         self.obs_layout = {k: slice(i * n, (i + 1) * n) for i, k in enumerate(OUTPUT_KEYS)}
         self.observation_space = spaces.Box(-np.inf, np.inf, shape=(5 * n,), dtype=np.float32)
+        #: the contract of this wrapper's observations
+        self.task_spec: ArmTaskSpec = inner.with_layout(self.obs_layout, 5 * n)
 
     # --------------------------------------------------------------- helpers
     def _measurement(self, obs: np.ndarray) -> np.ndarray:
@@ -86,7 +78,11 @@ class EstimatorObservation(gym.Wrapper, gym.utils.RecordConstructorArgs):
         return self._compose(obs, q_hat, dq_hat), info
 
     def step(self, action: Any):
-        tau = np.asarray(self._to_torque(np.asarray(action, dtype=float)), dtype=float)
         obs, reward, terminated, truncated, info = self.env.step(action)
+        try:
+            tau = np.asarray(info[APPLIED_TORQUE_KEY], dtype=float)
+        except KeyError:
+            raise RuntimeError(f"the env's info lacks {APPLIED_TORQUE_KEY!r} (the applied "
+                               "torque the task contract promises)") from None
         q_hat, dq_hat = self._advance(self._measurement(obs), tau, info)
         return self._compose(obs, q_hat, dq_hat), reward, terminated, truncated, info

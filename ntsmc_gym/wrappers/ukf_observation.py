@@ -27,8 +27,8 @@ Default covariances (``covariances="fixed"`` and the start of ``"adaptive"``):
   ``initial_velocity_std = 1`` rad/s (the estimate starts at ``dq = 0``, reference
   velocities reach ~1 rad/s); measured velocities start from the measurement instead.
 
-``"adaptive"``: the same Q, fixed (ALGORITHMS.md: Q and R together are poorly
-identifiable), and R estimated online by
+``"adaptive"``: the same Q, fixed (Q and R together are poorly identifiable from
+one output: docs/algorithms.md), and R estimated online by
 :class:`~ntsmc_gym.filters.SageHusaNoiseEstimator` with ``b = 0.99`` (memory ~200 steps =
 0.4 s at 500 Hz: tracks the scenario's noise drift, period 4 s), diagonal (independent
 channels), classical innovation form, Huber-type weight above the 99.9 % chi-square NIS
@@ -44,6 +44,7 @@ Recovery: if a filter step raises :class:`~ntsmc_gym.filters.FilterNumericalErro
 from __future__ import annotations
 
 import os
+from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
@@ -55,6 +56,8 @@ from ntsmc_gym.filters import (
     SageHusaNoiseEstimator,
     UnscentedKalmanFilter,
 )
+
+from ntsmc_gym.spec import task_spec
 
 from .base import EstimatorObservation
 from .tuned import load_tuned_covariances
@@ -113,12 +116,10 @@ def default_covariances(
     measure_velocity: bool | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """:func:`arm_covariances` for an ``ArmTracking-v0`` env (at the robot's home pose)."""
-    base = env.unwrapped
-    model = base.nominal_model()
-    q_home = getattr(base.robot, "home", np.zeros(model.n))
+    spec = task_spec(env)
     if measure_velocity is None:
-        measure_velocity = "dq" in env.get_wrapper_attr("obs_layout")
-    return arm_covariances(model, base.robot.torque_limits, q_home, base.control_dt,
+        measure_velocity = spec.measures_velocity
+    return arm_covariances(spec.nominal_model(), spec.torque_limits, spec.home, spec.control_dt,
                            measure_velocity=measure_velocity,
                            torque_noise_fraction=torque_noise_fraction,
                            position_std=position_std, velocity_std=velocity_std)
@@ -200,8 +201,8 @@ class UKFObservation(EstimatorObservation):
             if self.tuned.R_diag.size != self.dim_z:
                 raise ValueError(f"{covariances}: R_diag has {self.tuned.R_diag.size} entries, "
                                  f"this env measures {self.dim_z} channels")
-            robot = getattr(getattr(env.unwrapped, "config", None), "robot", None)
-            if robot is not None and str(robot) != self.tuned.robot:
+            robot = self.task_spec.robot
+            if Path(str(self.tuned.robot)).stem != robot:
                 gym.logger.warn(f"covariances in {covariances} were tuned on robot "
                                 f"{self.tuned.robot!r}, this env uses {robot!r}")
             Q0, R0 = np.diag(self.tuned.Q_diag), np.diag(self.tuned.R_diag)
@@ -220,7 +221,7 @@ class UKFObservation(EstimatorObservation):
                                        nis_clip=chi2_quantile(self.dim_z), prior_count=20))
         elif noise_estimator is not None:
             raise ValueError("noise_estimator is only used with covariances='adaptive'")
-        self.model = env.unwrapped.nominal_model()
+        self.model = self.task_spec.nominal_model()
         self.points = MerweScaledSigmaPoints(self.dim_x, alpha, beta, kappa)
         dt = self.control_dt
         model = self.model

@@ -12,7 +12,7 @@ the nominal-model term every model-based law here needs: one inverse-dynamics (R
 ``M0(q) v + C0(q, q̇) q̇ + G0(q)``. The UKF wrapper's step time is given for context.
 
 Table: each policy on the same seeds, true tracking error from ``info`` (analysis only),
-metrics from :mod:`ntsmc_gym.evaluation.metrics`; mean ± std over seeds. Prints JSON (and the
+metrics from :mod:`ntsmc_gym.apps.evaluation.metrics`; mean ± std over seeds. Prints JSON (and the
 table as Markdown with ``--markdown``).
 """
 
@@ -104,7 +104,7 @@ def tracking_table(robot: str = "puma560", seeds=(0, 1, 2), seconds: float = 4.0
                    policies=None) -> dict:
     """RMSE (mrad), max |e| (mrad) and chattering (N·m/s) per policy on ``full`` through the
     adaptive UKF: ``{policy: {metric: [mean, std]}}``."""
-    from ntsmc_gym.evaluation import metrics as M
+    from ntsmc_gym.apps.evaluation import metrics as M
     from ntsmc_gym.policies import available_policies, make_policy
 
     names = list(policies) if policies else available_policies()

@@ -181,7 +181,7 @@ def _finite_rmse(a: np.ndarray) -> float:
 
 
 def episode_metrics(tr: EpisodeTrace, delta: float = M.SETTLING_DELTA) -> dict[str, Any]:
-    """The metrics of one episode (definitions in :mod:`ntsmc_gym.evaluation.metrics`)."""
+    """The metrics of one episode (definitions in :mod:`ntsmc_gym.apps.evaluation.metrics`)."""
     e = tr.q - tr.q_ref
     if tr.terminated and tr.planned_steps + 1 > e.shape[0]:
         pad = np.repeat(e[-1:], tr.planned_steps + 1 - e.shape[0], axis=0)

@@ -20,6 +20,8 @@ from typing import Any
 
 import numpy as np
 
+from ntsmc_gym import PACKAGE_DIR
+
 __all__ = [
     "BASELINE_DIR",
     "RL_BASELINES",
@@ -32,7 +34,7 @@ __all__ = [
     "validate_policy_name",
 ]
 
-BASELINE_DIR = Path(__file__).resolve().parent.parent / "baselines"
+BASELINE_DIR = PACKAGE_DIR / "baselines"
 RL_BASELINES = ("ppo", "sac", "td3")
 
 
@@ -48,7 +50,7 @@ def baseline_checkpoint(algo: str) -> Path:
 
 
 def _stats_candidates(path: Path) -> list[Path]:
-    from ntsmc_gym.training import vecnormalize_path
+    from ntsmc_gym.apps.training import vecnormalize_path
 
     return [vecnormalize_path(path), path.with_name("vecnormalize.pkl")]
 
@@ -136,7 +138,7 @@ class SB3Predictor:
     sliding_variable = None
 
     def __init__(self, path: str | os.PathLike, obs_dim: int | None = None) -> None:
-        from ntsmc_gym.training import algo_class
+        from ntsmc_gym.apps.training import algo_class
 
         self.path, self.stats_path, self.algo = check_checkpoint(path)
         self._norm = _load_obs_norm(self.stats_path)

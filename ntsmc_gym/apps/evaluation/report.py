@@ -253,7 +253,7 @@ def _git_revision() -> str:
     """``<commit>`` (+ ``, uncommitted changes in ntsmc_gym/``) of the package's checkout."""
     import subprocess
 
-    root = Path(__file__).resolve().parents[2]
+    root = Path(__file__).resolve().parents[3]
     try:
         rev = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=root, text=True,
                              capture_output=True, timeout=10, check=True).stdout.strip()

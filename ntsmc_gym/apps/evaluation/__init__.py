@@ -1,11 +1,11 @@
 """Evaluation: metric definitions, the episode runner, reports and plots.
 
-* :mod:`~ntsmc_gym.evaluation.metrics` - the metric functions (one definition, used everywhere);
-* :mod:`~ntsmc_gym.evaluation.runner` - :func:`run_episode`, :class:`EpisodeTask`,
+* :mod:`~ntsmc_gym.apps.evaluation.metrics` - the metric functions (one definition, used everywhere);
+* :mod:`~ntsmc_gym.apps.evaluation.runner` - :func:`run_episode`, :class:`EpisodeTask`,
   :func:`run_tasks` (serial or process pool);
-* :mod:`~ntsmc_gym.evaluation.predictors` - policy names / SB3 checkpoints -> ``predict``;
-* :mod:`~ntsmc_gym.evaluation.report` - CSV/JSON/Markdown, ``evaluate`` and ``compare``;
-* :mod:`~ntsmc_gym.evaluation.plots` - PNG plots (matplotlib Agg) and GIFs (PIL).
+* :mod:`~ntsmc_gym.apps.evaluation.predictors` - policy names / SB3 checkpoints -> ``predict``;
+* :mod:`~ntsmc_gym.apps.evaluation.report` - CSV/JSON/Markdown, ``evaluate`` and ``compare``;
+* :mod:`~ntsmc_gym.apps.evaluation.plots` - PNG plots (matplotlib Agg) and GIFs (PIL).
 """
 
 from .metrics import (

@@ -114,7 +114,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     tu = sub.add_parser("tune-ukf", help="tune the UKF's Q/R with MCSS")
     try:
-        from ntsmc_gym import tuning  # lazy: only to describe its options
+        from ntsmc_gym.apps import tuning  # lazy: only to describe its options
 
         tuning.add_cli_arguments(tu)
     except ImportError as exc:  # pragma: no cover - tuning module missing
@@ -129,7 +129,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 # ---------------------------------------------------------------------------- commands
 def _cmd_evaluate(args: argparse.Namespace, argv: Sequence[str]) -> int:
-    from ntsmc_gym.evaluation import EvalSettings, evaluate_command
+    from ntsmc_gym.apps.evaluation import EvalSettings, evaluate_command
 
     settings = EvalSettings(robot=args.robot, observer=args.observer,
                             episode_seconds=args.episode_seconds,
@@ -141,7 +141,7 @@ def _cmd_evaluate(args: argparse.Namespace, argv: Sequence[str]) -> int:
 
 
 def _cmd_compare(args: argparse.Namespace, argv: Sequence[str]) -> int:
-    from ntsmc_gym.evaluation import EvalSettings, compare_command
+    from ntsmc_gym.apps.evaluation import EvalSettings, compare_command
 
     episodes = args.episodes if args.episodes is not None else (2 if args.quick else 5)
     seconds = args.episode_seconds
@@ -159,7 +159,7 @@ def _cmd_compare(args: argparse.Namespace, argv: Sequence[str]) -> int:
 
 
 def _cmd_train(args: argparse.Namespace, argv: Sequence[str]) -> int:
-    from ntsmc_gym.training import TrainConfig, train
+    from ntsmc_gym.apps.training import TrainConfig, train
 
     for name in ("eval_freq", "checkpoint_freq"):
         if getattr(args, name) < 0:
@@ -172,7 +172,7 @@ def _cmd_train(args: argparse.Namespace, argv: Sequence[str]) -> int:
                       eval_episodes=args.eval_episodes, checkpoint_freq=args.checkpoint_freq,
                       progress=not args.no_progress)
     if args.resume is not None:
-        from ntsmc_gym.evaluation.predictors import check_checkpoint
+        from ntsmc_gym.apps.evaluation.predictors import check_checkpoint
 
         check_checkpoint(args.resume)
     res = train(cfg)
@@ -186,18 +186,18 @@ def _cmd_train(args: argparse.Namespace, argv: Sequence[str]) -> int:
 def _cmd_tune(args: argparse.Namespace, argv: Sequence[str]) -> int:
     if getattr(args, "_tuning_error", None):
         raise CLIError(f"tune-ukf is unavailable: {args._tuning_error}")
-    from ntsmc_gym import tuning
+    from ntsmc_gym.apps import tuning
 
     return int(tuning.run_from_args(args) or 0)
 
 
 def _cmd_bench(args: argparse.Namespace, argv: Sequence[str]) -> int:
     try:
-        from ntsmc_gym import bench
+        from ntsmc_gym.apps import bench
     except ImportError as exc:
         raise CLIError(f"benchmarks are unavailable: {exc}") from None
     if not hasattr(bench, "main"):
-        raise CLIError("ntsmc_gym.bench has no main(argv)")
+        raise CLIError("ntsmc_gym.apps.bench has no main(argv)")
     argv_b = [] if args.name is None else [args.name, *args.bench_args]
     return int(bench.main(argv_b) or 0)
 

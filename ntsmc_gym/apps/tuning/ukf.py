@@ -54,6 +54,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from ntsmc_gym import PACKAGE_DIR
 from ntsmc_gym.optim import make_optimizer
 
 __all__ = [
@@ -76,7 +77,7 @@ __all__ = [
 ]
 
 #: directory of the committed tuned-covariance files (``<robot>_<scenario>.json``)
-TUNED_DIR = Path(__file__).resolve().parent / "tuned"
+TUNED_DIR = PACKAGE_DIR / "tuned"
 
 
 def tuned_path(robot: str = "puma560", scenario: str = "noise") -> Path:
@@ -363,6 +364,7 @@ class ReplayEnv(gym.Env):
 
     def __init__(self, template: gym.Env) -> None:
         base = template.unwrapped
+        self.task_spec = base.task_spec
         self.robot = base.robot
         self.n_joints = base.n_joints
         self.config = base.config
@@ -871,8 +873,8 @@ def run_from_args(args: argparse.Namespace) -> int:
 
 
 def compare_main(argv: list[str] | None = None) -> int:
-    """``python -m ntsmc_gym.tuning compare [--tuned F] [--seeds ...]``: prints the table."""
-    parser = argparse.ArgumentParser(prog="python -m ntsmc_gym.tuning compare")
+    """``python -m ntsmc_gym.apps.tuning compare [--tuned F] [--seeds ...]``: prints the table."""
+    parser = argparse.ArgumentParser(prog="python -m ntsmc_gym.apps.tuning compare")
     parser.add_argument("--tuned", default=str(tuned_path()), help="tuned-covariance JSON")
     parser.add_argument("--seeds", type=int, nargs="+", default=list(range(100, 110)))
     parser.add_argument("--robot", default="puma560")
@@ -903,8 +905,8 @@ def compare_main(argv: list[str] | None = None) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m ntsmc_gym.tuning [tune options]`` (as ``ntsmc-gym tune-ukf``) or
-    ``python -m ntsmc_gym.tuning compare [options]``."""
+    """``python -m ntsmc_gym.apps.tuning [tune options]`` (as ``ntsmc-gym tune-ukf``) or
+    ``python -m ntsmc_gym.apps.tuning compare [options]``."""
     argv = sys.argv[1:] if argv is None else list(argv)
     if argv[:1] == ["compare"]:
         return compare_main(argv[1:])

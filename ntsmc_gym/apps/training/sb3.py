@@ -34,6 +34,8 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from ntsmc_gym import PACKAGE_DIR
+
 ALGOS = ("ppo", "sac", "td3")
 
 #: Evaluation-episode seeds during training are offset by this, so the model selected by
@@ -421,7 +423,7 @@ def export_baseline(run_dir: str | os.PathLike, dest: str | os.PathLike,
 
 def baselines_table(root: str | os.PathLike | None = None) -> str:
     """Markdown table of the committed baselines, read from their ``train_config.json``."""
-    root = Path(root) if root is not None else Path(__file__).resolve().parent / "baselines"
+    root = Path(root) if root is not None else PACKAGE_DIR / "baselines"
     lines = ["| algo | steps | wall time (s) | steps/s | n_envs | best eval at step | "
              "best eval mean reward | best eval mean episode length (steps) | model.zip (kB) |",
              "|---|---|---|---|---|---|---|---|---|"]

@@ -1,4 +1,4 @@
-"""Benchmarks: ``ntsmc-gym bench NAME`` / ``python -m ntsmc_gym.bench NAME``.
+"""Benchmarks: ``ntsmc-gym bench NAME`` / ``python -m ntsmc_gym.apps.bench NAME``.
 
 Each benchmark measures the thing and a baseline in the same run and prints figures and their
 ratio (JSON or Markdown). They are not tests: machines here are shared and noisy.
@@ -29,5 +29,5 @@ def main(argv: list[str] | None = None) -> int:
     if name not in BENCHMARKS:
         print(f"unknown benchmark {name!r}; choose from {', '.join(BENCHMARKS)}", file=sys.stderr)
         return 2
-    module = importlib.import_module(f"ntsmc_gym.bench.{name}")
+    module = importlib.import_module(f"ntsmc_gym.apps.bench.{name}")
     return int(module.main(rest) or 0)

@@ -1,5 +1,0 @@
-import sys
-
-from ntsmc_gym.bench import main
-
-sys.exit(main())
