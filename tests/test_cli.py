@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import csv
 import json
-import sys
-import types
 
 import numpy as np
 import pytest
@@ -21,6 +19,7 @@ def _read_csv(path):
         return list(csv.reader(fh))
 
 
+@pytest.mark.slow
 def test_evaluate_end_to_end(tmp_path, capsys):
     out = tmp_path / "ev"
     rc = main(["evaluate", "--policy", "nn-ntsmc", "--observer", "adaptive", "--scenario",
@@ -49,7 +48,7 @@ def tiny_checkpoint(tmp_path_factory):
                "--episode-seconds", "0.1", "--eval-freq", "0", "--checkpoint-freq", "0",
                "--no-progress"])
     assert rc == 0
-    assert (out / "model.zip").is_file() and (out / "model_vecnormalize.pkl").is_file()
+    assert (out / "model.zip").is_file() and (out / "model_obs_stats.json").is_file()
     cfg = json.loads((out / "train_config.json").read_text())
     assert cfg["config"]["algo"] == "ppo" and cfg["timesteps"] >= 200
     assert cfg["config"]["observer"] == "adaptive" and cfg["config"]["scenario"] == "full"
@@ -57,6 +56,7 @@ def tiny_checkpoint(tmp_path_factory):
     return out / "model.zip"
 
 
+@pytest.mark.slow
 def test_compare_end_to_end_with_checkpoint(tmp_path, tiny_checkpoint, capsys):
     out = tmp_path / "cmp"
     rc = main(["compare", "--scenarios", "nominal,full", "--policies",
@@ -116,20 +116,3 @@ def test_tune_ukf_tiny_budget(tmp_path, capsys):
                "--no-progress", "--out", str(out)])
     assert rc == 0
     assert "Q_diag" in json.loads(out.read_text())
-
-
-def test_bench_dispatches_to_bench_main(monkeypatch):
-    seen = {}
-    fake = types.ModuleType("ntsmc_gym.apps.bench")
-
-    def fake_main(argv):
-        seen["argv"] = argv
-        return 0
-
-    fake.main = fake_main
-    monkeypatch.setitem(sys.modules, "ntsmc_gym.apps.bench", fake)
-    import ntsmc_gym
-
-    monkeypatch.setattr(ntsmc_gym, "bench", fake, raising=False)
-    assert main(["bench", "optim", "--quick"]) == 0
-    assert seen["argv"] == ["optim", "--quick"]

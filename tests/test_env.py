@@ -12,8 +12,9 @@ from gymnasium.utils.env_checker import check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import ntsmc_gym
-from ntsmc_gym.envs import SCENARIOS
+from ntsmc_gym.envs import SCENARIOS, ArmTrackingConfig
 from ntsmc_gym.robots import load_robot, write_builtin_assets
+from ntsmc_gym.spec import task_spec
 
 
 @pytest.mark.parametrize("robot", ["puma560", "ur5"])
@@ -84,24 +85,34 @@ def test_layout_and_info_contract(make_env):
 def test_nominal_model_matches_plant(make_env, robot, armature):
     env = make_env(robot=robot, armature=armature)
     _, info = env.reset(seed=1)
-    u = env.unwrapped
-    model = u.nominal_model()
-    rng = np.random.default_rng(0)
-    for _ in range(5):
-        q = u.robot.home + rng.uniform(-0.5, 0.5, 6)
-        dq = rng.uniform(-1, 1, 6)
-        m_plant = np.array(pb.calculateMassMatrix(u._body, q.tolist(), physicsClientId=u._client))
-        h_plant = np.array(pb.calculateInverseDynamics(
-            u._body, q.tolist(), dq.tolist(), [0.0] * 6, physicsClientId=u._client))
-        np.testing.assert_allclose(model.mass_matrix(q), m_plant, rtol=0, atol=1e-9)
-        np.testing.assert_allclose(model.bias(q, dq), h_plant, rtol=0, atol=1e-9)
+    spec = task_spec(env)
+    model = spec.nominal_model()
+    # PyBullet's own view of the published URDF, in a client of the test's (the plant's
+    # dynamics are compared through the environment's steps below).
+    client = pb.connect(pb.DIRECT)
+    try:
+        pb.setGravity(0.0, 0.0, -9.81, physicsClientId=client)
+        body = pb.loadURDF(spec.urdf_path, useFixedBase=True, flags=pb.URDF_USE_INERTIA_FROM_FILE,
+                           physicsClientId=client)
+        rng = np.random.default_rng(0)
+        for _ in range(5):
+            q = spec.home + rng.uniform(-0.5, 0.5, 6)
+            dq = rng.uniform(-1, 1, 6)
+            m_pb = np.array(pb.calculateMassMatrix(body, q.tolist(), physicsClientId=client))
+            h_pb = np.array(pb.calculateInverseDynamics(
+                body, q.tolist(), dq.tolist(), [0.0] * 6, physicsClientId=client))
+            np.testing.assert_allclose(model.mass_matrix(q), m_pb, rtol=0, atol=1e-9)
+            np.testing.assert_allclose(model.bias(q, dq), h_pb, rtol=0, atol=1e-9)
+    finally:
+        pb.disconnect(physicsClientId=client)
     # One control step of the plant equals one nominal step (2 physics substeps).
     q0, dq0 = info["q"], info["dq"]
     # Small torques: the PUMA wrist without armature is so light (4e-5 kg·m²) that larger ones
     # hit PyBullet's joint-velocity clamp (100 rad/s) within one step.
     action = rng.uniform(-0.02, 0.02, 6)
     _, _, _, _, info = env.step(action)
-    q1, dq1 = model.step(q0, dq0, u.action_to_torque(action), u.control_dt)
+    np.testing.assert_array_equal(info["tau"], action * spec.torque_limits)
+    q1, dq1 = model.step(q0, dq0, info["tau"], spec.control_dt)
     np.testing.assert_allclose(info["q"], q1, rtol=0, atol=1e-10)
     np.testing.assert_allclose(info["dq"], dq1, rtol=0, atol=1e-8)
 
@@ -126,17 +137,18 @@ def test_batched_model_equals_single():
 
 
 def test_gravity_compensation_holds_the_arm(make_env):
-    env = make_env(scenario="nominal", episode_seconds=3.0)
+    home, still = _PUMA_HOME, np.zeros(6)
+    # A reference at rest (_rest_at_home): the episode starts at rest at home.
+    env = make_env(scenario="nominal", episode_seconds=3.0, trajectory=_rest_at_home)
     _, info = env.reset(seed=0)
-    u = env.unwrapped
-    model = u.nominal_model()
+    spec = task_spec(env)
+    model = spec.nominal_model()
     q0 = info["q"].copy()
-    for jid, qi in zip(u._joint_ids, q0, strict=True):
-        pb.resetJointState(u._body, jid, float(qi), 0.0, physicsClientId=u._client)
-    u._dq = np.zeros(6)
+    np.testing.assert_array_equal(q0, home)
+    np.testing.assert_array_equal(info["dq"], still)
     q = q0
-    for _ in range(2 * u.control_freq):  # 2 s; controller sees the truth here (it is a test)
-        _, _, term, _, info = env.step(model.gravity(q) / u.robot.torque_limits)
+    for _ in range(round(2 / spec.control_dt)):  # 2 s; the controller sees the truth (a test)
+        _, _, term, _, info = env.step(model.gravity(q) / spec.torque_limits)
         q = info["q"]
         assert not term
     assert np.max(np.abs(info["q"] - q0)) < 1e-6
@@ -205,16 +217,31 @@ def test_joint_limit_terminates_and_time_limit_truncates(make_env):
 
 @pytest.mark.parametrize("kind", ["sine", "multisine", "minjerk"])
 def test_references_stay_inside_limits_and_are_consistent(make_env, kind):
-    env = make_env(trajectory=kind, episode_seconds=6.0)
-    env.reset(seed=2)
-    u = env.unwrapped
-    from ntsmc_gym.envs.trajectories import sample_reference
+    from ntsmc_gym.envs.trajectories import make_reference, sample_reference
 
+    spec = load_robot("puma560")
+    config = ArmTrackingConfig.from_scenario(trajectory=kind)
     t = np.arange(0, 6.0, 1e-3)
-    q, dq, ddq = sample_reference(u._reference, t)
-    assert np.all(q > u.robot.joint_limits[:, 0]) and np.all(q < u.robot.joint_limits[:, 1])
-    np.testing.assert_allclose(np.gradient(q, t, axis=0)[1:-1], dq[1:-1], atol=2e-3)
-    np.testing.assert_allclose(np.gradient(dq, t, axis=0)[5:-5], ddq[5:-5], atol=2e-2)
+    for seed in range(3):
+        ref = make_reference(config.reference, spec.home, spec.joint_limits,
+                             np.random.default_rng(seed))
+        q, dq, ddq = sample_reference(ref, t)
+        margin = config.reference.traj_margin
+        assert np.all(q >= spec.joint_limits[:, 0] + margin - 1e-12)
+        assert np.all(q <= spec.joint_limits[:, 1] - margin + 1e-12)
+        assert np.ptp(q, axis=0).max() > 0.2  # it moves
+        np.testing.assert_allclose(np.gradient(q, t, axis=0)[1:-1], dq[1:-1], atol=2e-3)
+        np.testing.assert_allclose(np.gradient(dq, t, axis=0)[5:-5], ddq[5:-5], atol=2e-2)
+    # The environment publishes a consistent reference of that kind.
+    env = make_env(trajectory=kind)
+    obs, _ = env.reset(seed=2)
+    layout, dt = task_spec(env).obs_layout, task_spec(env).control_dt
+    rows = [obs]
+    for _ in range(50):
+        rows.append(env.step(np.zeros(6))[0])
+    rows = np.array(rows, dtype=float)
+    q_ref, dq_ref = rows[:, layout["q_ref"]], rows[:, layout["dq_ref"]]
+    np.testing.assert_allclose(np.gradient(q_ref, dt, axis=0)[1:-1], dq_ref[1:-1], atol=2e-3)
 
 
 def test_callable_reference_and_initial_error(make_env):
@@ -251,18 +278,72 @@ def test_builtin_assets_are_up_to_date(tmp_path):
         assert committed.read_text() == path.read_text(), f"regenerate {path.name}"
 
 
+_MAX_PB_CLIENTS = 1024  # PyBullet's MAX_PHYSICS_CLIENTS
+
+
+def _connected_clients() -> set[int]:
+    return {c for c in range(_MAX_PB_CLIENTS) if pb.isConnected(physicsClientId=c)}
+
+
+@pytest.mark.slow
 def test_make_close_cycles_leave_no_connections():
-    before = pb.getNumBodies  # noqa: F841 - keep linter quiet about unused import
-    ids = []
-    for _ in range(200):
+    gc.collect()
+    before = _connected_clients()
+    for i in range(200):
         env = gym.make(ntsmc_gym.ENV_ID)
         env.reset(seed=0)
-        ids.append(env.unwrapped._client)
+        if i % 50 == 0:
+            assert len(_connected_clients() - before) == 1  # an open env holds one connection
         env.close()
     gc.collect()
-    assert not any(pb.isConnected(physicsClientId=c) for c in set(ids))
-    # Connection ids are reused, so nothing accumulates.
-    assert len(set(ids)) <= 2
+    assert _connected_clients() == before
+
+
+def test_closed_env_raises_clear_errors(make_env):
+    env = make_env(render_mode="rgb_array")
+    env.reset(seed=0)
+    env.step(np.zeros(6))
+    env.close()
+    env.close()  # twice is fine
+    for call in (lambda: env.reset(seed=0), lambda: env.step(np.zeros(6)), env.render):
+        with pytest.raises(RuntimeError, match="environment is closed; make a new one"):
+            call()
+    never_reset = make_env()
+    never_reset.close()
+    with pytest.raises(RuntimeError, match="closed"):
+        never_reset.reset()
+    with pytest.raises(RuntimeError, match="closed"):  # the env itself, past Gymnasium's checks
+        never_reset.unwrapped.step(np.zeros(6))
+
+
+def test_continuous_joint_urdf_is_refused(tmp_path):
+    ur5 = next(p for p in write_builtin_assets(tmp_path) if p.name == "ur5.urdf")
+    text = ur5.read_text()
+    joint = load_robot(str(ur5)).joint_names[3]
+    start = text.index(f'<joint name="{joint}"')
+    head, tail = text[:start], text[start:]
+    bad = tmp_path / "continuous.urdf"
+    bad.write_text(head + tail.replace('type="revolute"', 'type="continuous"', 1))
+    with pytest.raises(ValueError, match=f"{joint}.*continuous"):
+        gym.make(ntsmc_gym.ENV_ID, robot=str(bad))
+    with pytest.raises(ValueError, match=joint):
+        load_robot(str(bad))
+
+
+def test_initial_error_per_joint_must_match_the_robot(make_env):
+    env = make_env(initial_error=(0.01, 0.02, 0.03, 0.04, 0.05, 0.06), trajectory=_rest_at_home)
+    _, info = env.reset(seed=0)
+    np.testing.assert_allclose(np.abs(info["q"] - _PUMA_HOME),
+                               [0.01, 0.02, 0.03, 0.04, 0.05, 0.06], atol=1e-12)
+    with pytest.raises(ValueError, match=r"initial_error.*\(0\.1, 0\.2\)"):
+        gym.make(ntsmc_gym.ENV_ID, initial_error=(0.1, 0.2))
+
+
+_PUMA_HOME = load_robot("puma560").home
+
+
+def _rest_at_home(t):
+    return _PUMA_HOME, np.zeros(6), np.zeros(6)
 
 
 @pytest.mark.parametrize("robot,armature", [("puma560", True), ("puma560", False), ("ur5", None)])

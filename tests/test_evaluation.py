@@ -22,7 +22,6 @@ from ntsmc_gym.apps.evaluation import (
     max_abs_error,
     rmse,
     rmse_per_joint,
-    run_episode,
     run_task,
     run_tasks,
     settling_time,
@@ -30,7 +29,7 @@ from ntsmc_gym.apps.evaluation import (
     write_csv,
     write_json,
 )
-from ntsmc_gym.apps.evaluation.runner import EpisodeTrace
+from ntsmc_gym.rollout import EpisodeTrace, rollout
 
 SHORT = EvalSettings(episode_seconds=0.2)
 METRIC_KEYS = [c for c in CSV_COLUMNS if c not in ("policy", "scenario", "seed", "step_time_us")]
@@ -79,8 +78,12 @@ def test_metrics_reject_bad_input(call):
 def _trace(e: np.ndarray, tau: np.ndarray, planned: int, terminated: bool) -> EpisodeTrace:
     t = np.arange(e.shape[0]) * 0.1
     z = np.zeros_like(e)
-    return EpisodeTrace("p", "s", 0, 0.1, t, e, z, z.copy(), z.copy(), e + 0.01, None, tau,
-                        None, np.ones(tau.shape[0]), planned, terminated, "joint_limit")
+    T = tau.shape[0]
+    return EpisodeTrace(policy="p", scenario="s", seed=0, dt=0.1, t=t, obs=e + 0.01,
+                        actions=np.zeros_like(tau), q=e, dq=z, q_ref=z.copy(), dq_ref=z.copy(),
+                        q_hat=e + 0.01, dq_hat=None, tau=tau, rewards=np.zeros(T), s=None,
+                        step_us=np.ones(T), planned_steps=planned, terminated=terminated,
+                        termination="joint_limit")
 
 
 def test_terminated_episode_holds_last_error_to_planned_end():
@@ -110,6 +113,7 @@ def test_same_seed_same_metrics_and_seed_matters():
     assert all(math.isfinite(v) for v in a.values())
 
 
+@pytest.mark.slow
 def test_serial_equals_parallel():
     tasks = [EpisodeTask(p, sc, s, SHORT) for p in ("pd", "nn-ntsmc")
              for sc, s in (("noise", 0), ("full", 1))]
@@ -122,7 +126,7 @@ def test_trace_records_truth_estimate_torque_and_sliding_variable():
     env = make_env("full", SHORT)
     try:
         pol = make_predictor("ntsmc", env)
-        tr = run_episode(pol, env, 0, policy="ntsmc", scenario="full")
+        tr = rollout(env, pol, 0, policy="ntsmc", scenario="full")
     finally:
         env.close()
     steps = int(round(0.2 * 500))
@@ -159,7 +163,9 @@ def sb3_checkpoint(tmp_path_factory):
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
-    from ntsmc_gym.apps.training import make_env_fn, vecnormalize_path
+    from ntsmc_gym.apps.training import make_env_fn
+    from ntsmc_gym.apps.training.obs_stats import save_obs_stats
+    from ntsmc_gym.apps.training.paths import obs_stats_path
 
     d = tmp_path_factory.mktemp("ckpt")
     venv = VecNormalize(DummyVecEnv([make_env_fn({"scenario": "full", "episode_seconds": 0.1},
@@ -170,7 +176,7 @@ def sb3_checkpoint(tmp_path_factory):
     model = PPO("MlpPolicy", venv, n_steps=64, batch_size=32, seed=0, device="cpu")
     path = d / "model.zip"
     model.save(str(path))
-    venv.save(str(vecnormalize_path(path)))
+    save_obs_stats(venv, obs_stats_path(path))
     venv.close()
     return path
 
@@ -181,7 +187,10 @@ def test_sb3_checkpoint_loads_normalizes_and_evaluates(sb3_checkpoint):
         pred = make_predictor(str(sb3_checkpoint), env)
         assert isinstance(pred, SB3Predictor) and pred.algo == "ppo"
         obs, _ = env.reset(seed=0)
-        norm = pred._norm(obs)
+        from ntsmc_gym.apps.training.obs_stats import load_obs_stats
+        from ntsmc_gym.apps.training.paths import obs_stats_path
+
+        norm = load_obs_stats(obs_stats_path(sb3_checkpoint)).normalize(obs)
         assert not np.allclose(norm, obs)  # the statistics are applied
         a_direct, _ = pred.model.predict(norm, deterministic=True)
         a, _ = pred.predict(obs)
@@ -206,10 +215,13 @@ def test_missing_corrupt_and_statless_checkpoints(tmp_path, sb3_checkpoint):
         check_checkpoint(nodata)
     lonely = tmp_path / "lonely.zip"
     lonely.write_bytes(sb3_checkpoint.read_bytes())
-    with pytest.raises(ValueError, match="no VecNormalize statistics"):
+    with pytest.raises(ValueError, match="no observation statistics"):
         check_checkpoint(lonely)
-    (tmp_path / "lonely_vecnormalize.pkl").write_bytes(b"garbage")
-    with pytest.raises(ValueError, match="corrupt"):
+    (tmp_path / "lonely_vecnormalize.pkl").write_bytes(b"a pickle is never read")
+    with pytest.raises(ValueError, match="no observation statistics"):
+        check_checkpoint(lonely)
+    (tmp_path / "lonely_obs_stats.json").write_text("garbage")
+    with pytest.raises(ValueError, match="not JSON"):
         SB3Predictor(lonely)
 
 

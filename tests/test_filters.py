@@ -184,6 +184,7 @@ def _scalar_ukf(R0, est):
      InnovationMatchingEstimator(window=400)],
     ids=["sagehusa-residual", "sagehusa-innovation", "sagehusa-diag-skip", "matching"],
 )
+@pytest.mark.slow
 def test_recursive_R_estimate_converges(est):
     rng = np.random.default_rng(11)
     r_true = np.array([0.04, 0.25])
@@ -231,6 +232,7 @@ def test_joint_QR_adaptation_stays_positive_definite(adapt):
     assert ukf.Q[0, 0] < 0.1  # moved away from the 10x-too-large start
 
 
+@pytest.mark.slow
 def test_R_adaptive_with_true_Q_is_near_optimal():
     rng = np.random.default_rng(8)
     r_true = np.array([0.04, 0.25])
@@ -255,6 +257,7 @@ def _run(ukf, zs):
     return xh, pmin, rmin
 
 
+@pytest.mark.slow
 def test_100k_steps_outliers_student_t_no_nan_pd_bounded():
     rng = np.random.default_rng(2024)
     r_true = np.array([0.01, 0.02])
@@ -273,6 +276,7 @@ def test_100k_steps_outliers_student_t_no_nan_pd_bounded():
     assert 0 < est.n_clipped < 0.1 * len(zs)
 
 
+@pytest.mark.slow
 def test_nis_clip_protects_sage_husa_R_from_outliers():
     rng = np.random.default_rng(99)
     r_true = np.array([0.01, 0.02])

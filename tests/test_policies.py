@@ -177,6 +177,7 @@ def test_ntsmc_finite_time_convergence_matches_the_bound():
 
 
 # ---------------------------------------------------------------------------- NN-NTSMC
+@pytest.mark.slow
 def test_nn_ntsmc_beats_baselines_on_full_scenario_and_is_smooth():
     """``full`` scenario (noise, disturbances, mismatch) through the adaptive UKF, 2 seeds of
     2.5 s. RMSE of the true tracking error (from info, here in the test only)."""
@@ -284,10 +285,8 @@ def test_bench_policies_smoke(capsys):
     from ntsmc_gym.apps.bench import policies as bench
 
     assert bench.main(["--steps", "20", "--repeats", "1", "--seeds", "0", "--seconds", "0.2",
-                       "--markdown"]) == 0
-    text = capsys.readouterr().out
-    out = json.loads(text[: text.index("\n\n|")])
+                       "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
     assert set(out["timing"]["policies"]) == set(available_policies())
     for m in out["timing"]["policies"].values():
         assert m["fraction_of_control_period"] > 0 and m["ratio_to_rnea"] > 0
-    assert "| nn-ntsmc |" in text

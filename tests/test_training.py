@@ -1,65 +1,329 @@
-"""SB3 training: outputs, VecNormalize statistics saved with the model, resume, validation."""
+"""SB3 training: outputs, evaluation through the rollout, statistics as JSON, pickle-free
+loading, resume, export, the train / export-baseline commands and their validation."""
 
 from __future__ import annotations
 
+import argparse
+import base64
 import json
 import math
+import re
+import shutil
+import zipfile
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from ntsmc_gym.apps.evaluation import EpisodeTask, EvalSettings, SB3Predictor, check_checkpoint, run_task
+from ntsmc_gym.apps.errors import UserError
 from ntsmc_gym.apps.training import (
+    EVAL_SEED_OFFSET,
+    EvalHistory,
+    EvalResult,
+    NormalizedPredictor,
+    ObsStats,
     TrainConfig,
-    export_baseline,
+    check_inputs,
+    evaluate_predictor,
+    load_model,
+    load_obs_stats,
+    load_replay_buffer,
+    make_env_fn,
+    obs_stats_path,
+    portable_path,
     replay_buffer_path,
+    save_model,
+    save_obs_stats,
     train,
-    vecnormalize_path,
+    train_command_line,
 )
+from ntsmc_gym.rollout import make_env
+
+ABSOLUTE = re.compile(r"(?<![\w.~-])/(?:work|root|home|tmp)(?![\w-])")
+TINY_SAC = dict(learning_starts=50, buffer_size=1_000, batch_size=32, train_freq=4,
+                gradient_steps=1, policy_kwargs={"net_arch": [16, 16]})
+SHORT = 0.1  # s: 50 control steps
 
 
-def test_sac_trains_checkpoints_and_resumes(tmp_path):
-    hp = dict(learning_starts=50, buffer_size=1_000, batch_size=32, train_freq=4,
-              gradient_steps=1)
-    hp["policy_kwargs"] = {"net_arch": [16, 16]}
-    cfg = TrainConfig(algo="sac", out=str(tmp_path), timesteps=150, episode_seconds=0.1,
-                      eval_freq=100, eval_episodes=1, checkpoint_freq=100, hyperparams=hp,
+@pytest.fixture(scope="module")
+def sac_run(tmp_path_factory):
+    """150 SAC steps with one evaluation (2 episodes) and one checkpoint at step 100."""
+    out = tmp_path_factory.mktemp("sac") / "run"
+    cfg = TrainConfig(algo="sac", out=str(out), timesteps=150, episode_seconds=SHORT,
+                      eval_freq=100, eval_episodes=2, checkpoint_freq=100, hyperparams=TINY_SAC,
                       progress=False)
-    res = train(cfg)
-    assert res.timesteps >= 150
-    for p in (res.model_path, vecnormalize_path(res.model_path), tmp_path / "best_model.zip",
-              vecnormalize_path(tmp_path / "best_model.zip"), tmp_path / "evaluations.npz"):
-        assert p.is_file(), p
-    ckpt = tmp_path / "checkpoints" / "step_100.zip"
-    assert check_checkpoint(ckpt)[2] == "sac"
-    assert replay_buffer_path(ckpt).is_file()
-    # resume from the checkpoint up to 250 steps in total
-    res2 = train(TrainConfig(algo="sac", out=str(tmp_path), timesteps=250, episode_seconds=0.1,
-                             eval_freq=0, checkpoint_freq=0, resume=str(ckpt), progress=False))
-    assert 250 <= res2.timesteps < 260
-    record = json.loads((tmp_path / "train_config.json").read_text())
-    assert record["timesteps"] == res2.timesteps and record["config"]["resume"] == str(ckpt)
-    # the trained model evaluates through the runner
-    m, _ = run_task(EpisodeTask(str(res2.model_path), "full", 0,
-                                EvalSettings(episode_seconds=0.1)))
-    assert math.isfinite(m["rmse"])
-    # exporting (slim: optimizer moments dropped) keeps the policy's actions
-    dest = export_baseline(tmp_path, tmp_path / "export", which="model")
-    assert dest.stat().st_size < res2.model_path.stat().st_size
-    a, b = SB3Predictor(res2.model_path), SB3Predictor(dest)
+    return cfg, train(cfg)
+
+
+def test_run_layout_and_portable_record(sac_run):
+    cfg, res = sac_run
+    out = Path(cfg.out)
+    assert res.timesteps >= 150 and res.best_model_path == out / "best_model.zip"
+    for model in (out / "model.zip", out / "best_model.zip", out / "checkpoints/step_100.zip"):
+        assert model.is_file() and obs_stats_path(model).is_file(), model
+        assert not model.with_name(model.stem + "_vecnormalize.pkl").exists()  # no pickles
+    assert replay_buffer_path(out / "checkpoints/step_100.zip").is_file()
+    assert not (out / "evaluations.npz").exists()
+    text = (out / "train_config.json").read_text()
+    record = json.loads(text)
+    assert record["status"] == "complete" and record["timesteps"] == res.timesteps
+    assert record["command"].startswith("ntsmc-gym train --algo sac --scenario full")
+    assert record["config"]["out"] == "run"  # outside the working directory: the name only
+    assert not ABSOLUTE.search(text), "the record names a machine path"
+    assert record["eval_seeds"] == [EVAL_SEED_OFFSET, EVAL_SEED_OFFSET + 1]
+
+
+def test_best_model_and_its_stats_reproduce_the_recorded_evaluation(sac_run):
+    """The history is JSON; the saved best model, with the statistics saved beside it,
+    scores exactly the recorded mean reward on the evaluation seeds (one rollout each)."""
+    cfg, _ = sac_run
+    out = Path(cfg.out)
+    history = json.loads((out / "evaluations.json").read_text())
+    assert history["timesteps"] == [100] and history["seeds"] == cfg.eval_seeds()
+    assert history["mean_ep_length"] == [50.0] and math.isfinite(history["mean_rmse"][0])
+    assert history["best"] == {"timesteps": 100, "mean_reward": history["mean_reward"][0]}
+    model = load_model(out / "best_model.zip", "sac", hyperparams=TINY_SAC)
+    stats = load_obs_stats(obs_stats_path(out / "best_model.zip"))
+    env = make_env("puma560", "full", "adaptive", episode_seconds=SHORT)
+    try:
+        result = evaluate_predictor(env, NormalizedPredictor(model, stats), cfg.eval_seeds())
+    finally:
+        env.close()
+    assert result.mean_reward == pytest.approx(history["mean_reward"][0], rel=1e-12)
+    assert result.mean_rmse == pytest.approx(history["mean_rmse"][0], rel=1e-12)
+
+
+def test_resume_export_and_commands(sac_run, tmp_path, capsys):
+    from ntsmc_gym.apps.commands import export_baseline as export_cmd
+    from ntsmc_gym.apps.evaluation import SB3Predictor
+
+    cfg, _ = sac_run
+    out = Path(cfg.out)
+    ckpt = out / "checkpoints" / "step_100.zip"
+    res = train(TrainConfig(algo="sac", out=cfg.out, timesteps=250, episode_seconds=SHORT,
+                            eval_freq=0, checkpoint_freq=0, resume=str(ckpt),
+                            hyperparams=TINY_SAC, progress=False))
+    assert 250 <= res.timesteps < 260
+    record = json.loads((out / "train_config.json").read_text())
+    assert record["timesteps"] == res.timesteps
+    assert record["config"]["resume"] == "run/checkpoints/step_100.zip"
+    assert "--resume run/checkpoints/step_100.zip" in record["command"]
+    # export through the command: slim (no optimizer moments), same actions, portable record
+    p = argparse.ArgumentParser()
+    export_cmd.add_arguments(p)
+    dest = tmp_path / "export"
+    assert export_cmd.run(p.parse_args([str(out), "--dest", str(dest), "--which", "model"])) == 0
+    assert "exported model" in capsys.readouterr().out
+    assert (dest / "model.zip").stat().st_size < res.model_path.stat().st_size
+    a, b = SB3Predictor(res.model_path), SB3Predictor(dest / "model.zip")
     obs = np.linspace(-1.0, 1.0, a.model.observation_space.shape[0]).astype(np.float32)
     np.testing.assert_array_equal(a.predict(obs)[0], b.predict(obs)[0])
-    assert json.loads((dest.parent / "train_config.json").read_text())["config"]["algo"] == "sac"
+    text = (dest / "train_config.json").read_text()
+    exported = json.loads(text)
+    assert exported["config"]["algo"] == "sac" and exported["exported_from"] == "model"
+    assert exported["evaluations"]["timesteps"] == [100] and exported["evaluations"]["mean_rmse"]
+    assert not ABSOLUTE.search(text)
+    assert load_obs_stats(dest / "model_obs_stats.json").obs_dim == obs.shape[0]
+    with pytest.raises(UserError, match="does not exist"):
+        export_cmd.run(p.parse_args([str(tmp_path / "absent"), "--dest", str(dest)]))
+
+
+def test_replay_buffer_round_trips_without_pickle(sac_run):
+    cfg, _ = sac_run
+    ckpt = Path(cfg.out) / "checkpoints" / "step_100.zip"
+    env = make_env_fn(cfg.env_kwargs(), cfg.observer, 0)
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    venv = DummyVecEnv([env])
+    try:
+        model = load_model(ckpt, "sac", env=venv, hyperparams=TINY_SAC)
+        assert model.replay_buffer.pos == 0
+        load_replay_buffer(model, replay_buffer_path(ckpt))
+        with np.load(replay_buffer_path(ckpt), allow_pickle=False) as data:
+            assert model.replay_buffer.pos == int(data["pos"]) >= 99  # steps stored by then
+            np.testing.assert_array_equal(model.replay_buffer.observations, data["observations"])
+    finally:
+        venv.close()
+
+
+def test_obs_stats_json_is_exact_and_checked(tmp_path):
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    venv = VecNormalize(DummyVecEnv([make_env_fn({"scenario": "full", "episode_seconds": SHORT},
+                                                 "adaptive", 0)]), norm_reward=True)
+    try:
+        venv.reset()
+        for _ in range(20):
+            venv.step(np.zeros((1, 6), dtype=np.float32))
+        path = save_obs_stats(venv, tmp_path / "s.json")
+        stats = load_obs_stats(path)
+        obs = np.linspace(-5.0, 5.0, stats.obs_dim)
+        np.testing.assert_array_equal(stats.normalize(obs), venv.normalize_obs(obs))
+        assert stats.count == venv.obs_rms.count and stats.norm_reward
+        restored = stats.to_vecnormalize(DummyVecEnv([make_env_fn({"scenario": "full"},
+                                                                  "adaptive", 1)]))
+        np.testing.assert_array_equal(restored.obs_rms.var, venv.obs_rms.var)
+        assert restored.ret_rms.var == venv.ret_rms.var
+        restored.close()
+    finally:
+        venv.close()
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({**stats.to_json(), "obs": {"mean": [0.0], "var": [-1.0],
+                                                        "count": 1}}))
+    with pytest.raises(ValueError, match="var >= 0"):
+        load_obs_stats(bad)
+    bad.write_text("not json")
+    with pytest.raises(ValueError, match="not JSON"):
+        load_obs_stats(bad)
+    with pytest.raises(FileNotFoundError):
+        load_obs_stats(tmp_path / "absent.json")
+
+
+def test_load_model_never_unpickles(monkeypatch, tmp_path):
+    """Shipped baselines load (same actions as SB3's own loader) with cloudpickle disabled;
+    a file carrying an unknown pickled object is refused without running it."""
+    import stable_baselines3.common.save_util as su
+
+    from ntsmc_gym import PACKAGE_DIR
+    from ntsmc_gym.apps.training import algo_class
+
+    obs = np.linspace(-1.0, 1.0, 30).astype(np.float32)
+    path = PACKAGE_DIR / "baselines" / "td3" / "model.zip"
+    expected = algo_class("td3").load(str(path), device="cpu").predict(obs, deterministic=True)
+    monkeypatch.setattr(su.cloudpickle, "loads", lambda *a, **k: pytest.fail("unpickled"))
+    for algo in ("ppo", "sac", "td3"):
+        model = load_model(PACKAGE_DIR / "baselines" / algo / "model.zip", algo)
+        assert model.observation_space.shape == (30,) and model.action_space.shape == (6,)
+    np.testing.assert_array_equal(load_model(path, "td3").predict(obs, deterministic=True)[0],
+                                  expected[0])
+    evil = tmp_path / "evil.zip"
+    with zipfile.ZipFile(path) as src, zipfile.ZipFile(evil, "w") as dst:
+        for item in src.infolist():
+            data = src.read(item.filename)
+            if item.filename == "data":
+                d = json.loads(data)
+                d["payload"] = {":type:": "<class 'os.system'>",
+                                ":serialized:": base64.b64encode(b"x").decode()}
+                data = json.dumps(d).encode()
+            dst.writestr(item, data)
+    with pytest.raises(ValueError, match="refusing to unpickle"):
+        load_model(evil, "td3")
+    with pytest.raises(ValueError, match="not the td3 MlpPolicy|not the sac MlpPolicy"):
+        load_model(path, "sac")
+
+
+@pytest.mark.slow
+def test_controller_under_subproc_vec_env_gets_integration_dt():
+    """The spec crosses the process boundary with the plant's physics step, so a controller
+    built from a SubprocVecEnv integrates its nominal model at that step."""
+    from stable_baselines3.common.vec_env import SubprocVecEnv, VecNormalize
+
+    from ntsmc_gym.policies import make_policy
+    from ntsmc_gym.spec import task_spec
+
+    fn = make_env_fn({"scenario": "nominal", "physics_freq": 2000, "episode_seconds": SHORT},
+                     "adaptive", 0, monitor=False, ignore_sigint=True)
+    venv = VecNormalize(SubprocVecEnv([fn], start_method="spawn"))
+    try:
+        assert task_spec(venv).physics_dt == pytest.approx(1 / 2000)
+        policy = make_policy("ctc", venv)
+        assert policy.model.integration_dt == pytest.approx(1 / 2000)
+        venv.reset()
+        action, _ = policy.predict(venv.get_original_obs())  # controllers take raw obs
+        assert action.shape == (1, 6) and np.all(np.abs(action) <= 1)
+    finally:
+        venv.close()
+
+
+def test_eval_history_best_and_truncate(tmp_path):
+    def res(r: float) -> EvalResult:
+        return EvalResult((1,), (r,), (0.1,), (50,), (False,))
+
+    h = EvalHistory([EVAL_SEED_OFFSET])
+    assert h.add(100, res(1.0)) and not h.add(200, res(0.5)) and h.add(300, res(2.0))
+    h.write(tmp_path / "e.json")
+    back = EvalHistory.read(tmp_path / "e.json")
+    assert back.best == {"timesteps": 300, "mean_reward": 2.0}
+    back.truncate(250)  # resumed from step 250: the best at 300 is gone
+    assert back.columns()["timesteps"] == [100, 200] and back.best["timesteps"] == 100
+
+
+def test_command_line_and_portable_paths(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    cfg = TrainConfig(algo="ppo", out=str(tmp_path / "runs" / "ppo"), timesteps=200_000,
+                      n_envs=2, hyperparams={"gamma": 0.999})
+    assert train_command_line(cfg) == (
+        "ntsmc-gym train --algo ppo --scenario full --observer adaptive --timesteps 200000 "
+        "--n-envs 2 --seed 0 --hyperparam gamma=0.999 --out runs/ppo")
+    tuned = TrainConfig(algo="sac", out="runs/sac", timesteps=10,
+                        observer="/elsewhere/tuned.json", robot="/elsewhere/arm.urdf")
+    assert tuned.portable()["observer"] == "tuned.json"
+    assert "--observer tuned.json --robot arm.urdf" in train_command_line(tuned)
+    assert portable_path("/elsewhere/x/run") == "run"
+    assert portable_path("a/../b") == "b" and portable_path(None) is None
 
 
 @pytest.mark.parametrize("kwargs, message", [
     (dict(algo="a2c"), "unknown algo"),
     (dict(algo="ppo", timesteps=0), "timesteps"),
+    (dict(algo="ppo", seed=-1), "seed"),
     (dict(algo="ppo", scenario="windy"), "unknown scenario"),
+    (dict(algo="ppo", observer="magic"), "unknown observer"),
+    (dict(algo="ppo", robot="r2d2"), "unknown robot"),
     (dict(algo="ppo", resume="nowhere.zip"), "does not exist"),
     (dict(algo="td3", hyperparams={"n_epochs": 3}), "unknown td3 hyper-parameter"),
 ])
 def test_bad_config_is_a_value_error(tmp_path, kwargs, message):
-    base = dict(out=str(tmp_path), timesteps=100)
+    base = dict(out=str(tmp_path / "out"), timesteps=100)
     with pytest.raises(ValueError, match=message):
         train(TrainConfig(**{**base, **kwargs}))
+    assert not (tmp_path / "out").exists()
+
+
+def test_train_checks_output_directory_and_checkpoint(tmp_path, sac_run):
+    busy = tmp_path / "busy"
+    busy.mkdir()
+    (busy / "notes.txt").write_text("mine")
+    with pytest.raises(ValueError, match="not empty"):
+        check_inputs(TrainConfig(algo="ppo", out=str(busy), timesteps=100))
+    cfg, _ = sac_run
+    ckpt = str(Path(cfg.out) / "checkpoints" / "step_100.zip")
+    with pytest.raises(ValueError, match="not a ppo model"):
+        check_inputs(TrainConfig(algo="ppo", out=cfg.out, timesteps=1000, resume=ckpt))
+    with pytest.raises(ValueError, match="already has 100 steps"):
+        check_inputs(TrainConfig(algo="sac", out=cfg.out, timesteps=100, resume=ckpt))
+    copy = tmp_path / "lonely.zip"
+    shutil.copyfile(ckpt, copy)  # no statistics beside it
+    with pytest.raises(FileNotFoundError, match="statistics"):
+        check_inputs(TrainConfig(algo="sac", out=str(tmp_path / "new"), timesteps=1000,
+                                 resume=str(copy)))
+
+
+def test_train_command_rejects_bad_input_before_any_work(tmp_path):
+    from ntsmc_gym.apps.commands import train as train_cmd
+
+    p = argparse.ArgumentParser()
+    train_cmd.add_arguments(p)
+    args = p.parse_args(["--algo", "ppo", "--timesteps", "10", "--out", str(tmp_path / "X"),
+                         "--observer", "magic", "--hyperparam", "gamma=0.9"])
+    assert args.hyperparam == [("gamma", 0.9)]
+    with pytest.raises(UserError, match="unknown observer"):
+        train_cmd.run(args)
+    assert not (tmp_path / "X").exists()
+
+
+def test_save_model_writes_statistics_beside_the_model(tmp_path):
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    venv = VecNormalize(DummyVecEnv([make_env_fn({"scenario": "nominal",
+                                                  "episode_seconds": SHORT}, "adaptive", 0)]))
+    try:
+        model = PPO("MlpPolicy", venv, n_steps=32, batch_size=16, device="cpu",
+                    policy_kwargs={"net_arch": [8]})
+        path = save_model(model, tmp_path / "m.zip")
+        assert sorted(q.name for q in tmp_path.iterdir()) == [
+            "m.zip", "m_obs_stats.json"]
+        assert ObsStats.from_json(json.loads(obs_stats_path(path).read_text())).obs_dim == 30
+    finally:
+        venv.close()

@@ -12,6 +12,7 @@ import pytest
 
 import ntsmc_gym  # noqa: F401  (registers the env id)
 from ntsmc_gym.filters import FilterNumericalError
+from ntsmc_gym.spec import task_spec
 from ntsmc_gym.wrappers import (
     FiniteDifferenceObservation,
     OracleUKFObservation,
@@ -84,6 +85,7 @@ def _rmse(err, burn=250):
     return float(np.sqrt(np.mean(err[burn:] ** 2)))
 
 
+@pytest.mark.slow
 def test_oracle_uses_true_noise_level(estimation_runs):
     _, r = estimation_runs["oracle"]
     np.testing.assert_allclose(r, SIGMA**2, rtol=1e-9)
@@ -105,6 +107,7 @@ def test_adaptive_velocity_rmse_near_oracle_and_beats_finite_differences(estimat
     assert 2.0 * ada <= fd, (ada, fd)
 
 
+@pytest.mark.slow
 def test_fixed_R_guess_is_worse_than_adaptive(estimation_runs):
     # the fixed filter trusts the measurements 4x too much: noticeably noisier velocity
     seed = 3
@@ -120,15 +123,21 @@ def test_fixed_R_guess_is_worse_than_adaptive(estimation_runs):
 
 # ------------------------------------------------------------ gym / SB3 plumbing
 def test_layout_space_and_info():
-    env = UKFObservation(make_env())
+    base = make_env()
+    inner_obs, _ = base.reset(seed=0)
+    inner_layout = dict(task_spec(base).obs_layout)
+    env = UKFObservation(base)
     obs, info = env.reset(seed=0)
-    n = env.unwrapped.n_joints
+    spec = task_spec(env)
+    n = spec.n_joints
     lay = env.get_wrapper_attr("obs_layout")
-    assert lay is env.obs_layout and lay is not env.unwrapped.obs_layout
+    assert lay is env.obs_layout and dict(spec.obs_layout) == lay  # the wrapper's own contract
+    assert dict(task_spec(base).obs_layout) == inner_layout  # the inner one is untouched
+    assert spec.obs_dim == 5 * n and task_spec(base).obs_dim == 4 * n
     assert list(lay) == ["q", "dq", "q_ref", "dq_ref", "ddq_ref"]
     assert obs.dtype == np.float32 and obs.shape == (5 * n,) and env.observation_space.contains(obs)
-    inner = env.unwrapped._observe()[0]  # reference part is passed through unchanged
-    np.testing.assert_array_equal(obs[lay["q_ref"]], inner[env.unwrapped.obs_layout["q_ref"]])
+    # the reference part is passed through unchanged (same seed, same reference)
+    np.testing.assert_array_equal(obs[lay["q_ref"]], inner_obs[inner_layout["q_ref"]])
     np.testing.assert_array_equal(obs[lay["dq"]], 0.0)  # dq starts at 0
     ukf = info["ukf"]
     assert ukf["P_diag"].shape == (2 * n,) and ukf["R"].shape == (n, n)
@@ -301,8 +310,32 @@ def test_bench_ukf_agrees_with_filterpy_on_the_arm(capsys):
     """The 12-state arm UKF (batched nominal model) equals filterpy's to round-off."""
     from ntsmc_gym.apps.bench.ukf import main
 
-    assert main(["--steps", "20", "--repeats", "1"]) == 0
+    assert main(["--steps", "20", "--repeats", "1", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["state_dim"] == 12 and out["sigma_points"] == 25
     assert out["max_abs_estimate_difference"] < 1e-9
     assert out["ours_us_per_step"] > 0 and out["filterpy_us_per_step"] > 0
+
+
+class _HalfAction(gym.ActionWrapper):
+    """An action wrapper below the estimator (as residual RL or action scaling would be)."""
+
+    def action(self, action):
+        return 0.5 * np.asarray(action)
+
+
+def test_estimator_stays_in_sync_under_an_action_wrapper():
+    """The UKF reads the applied torque from the env (info["tau"]), not from the action it
+    sees: UKF(HalfAction(env)) fed a must equal UKF(env) fed a/2 exactly."""
+    below = UKFObservation(_HalfAction(make_env(scenario="noise")))
+    direct = UKFObservation(make_env(scenario="noise"))
+    rng = np.random.default_rng(0)
+    ob, _ = below.reset(seed=3)
+    od, _ = direct.reset(seed=3)
+    for _ in range(40):
+        a = rng.uniform(-0.2, 0.2, size=6).astype(np.float32)
+        ob, *_ = below.step(a)
+        od, *_ = direct.step(0.5 * a)
+    np.testing.assert_array_equal(ob, od)
+    below.close()
+    direct.close()

@@ -12,11 +12,12 @@ re-raises :class:`KeyboardInterrupt` within about a second.
 from __future__ import annotations
 
 import multiprocessing
+import os
 import signal
 from collections.abc import Callable, Iterable
 from typing import Any, TypeVar
 
-__all__ = ["check_workers", "run_jobs"]
+__all__ = ["JobPool", "check_workers", "run_jobs"]
 
 T = TypeVar("T")
 R = TypeVar("R")
@@ -31,12 +32,72 @@ def check_workers(workers: Any) -> int:
 
 def _init_worker() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    try:
-        import torch
+    # one thread per worker process, set before torch or BLAS are imported (importing torch
+    # here would cost seconds per worker)
+    for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+        os.environ[var] = "1"
 
-        torch.set_num_threads(1)
-    except ImportError:  # pragma: no cover
-        pass
+
+class JobPool:
+    """A reusable set of worker processes (``workers`` = 1: none, jobs run here).
+
+    Use it as a context manager when many small batches follow each other (an optimizer's
+    populations), so the workers start once:
+
+    >>> with JobPool(1) as pool:
+    ...     pool.map(abs, [-2, 3])
+    [2, 3]
+    """
+
+    def __init__(self, workers: int = 1) -> None:
+        self.workers = check_workers(workers)
+        self._pool = None
+
+    def __enter__(self) -> JobPool:
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        self.close(terminate=exc_type is not None)
+
+    def close(self, terminate: bool = False) -> None:
+        """Stop the workers (``terminate``: at once, abandoning running jobs)."""
+        pool, self._pool = self._pool, None
+        if pool is None:
+            return
+        previous = signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C waits
+        try:
+            if terminate:
+                pool.terminate()
+            else:
+                pool.close()
+            pool.join()
+        finally:
+            signal.signal(signal.SIGINT, previous)
+
+    def map(self, fn: Callable[[T], R], tasks: Iterable[T],
+            progress: Callable[[int, int], None] | None = None) -> list[R]:
+        """``[fn(t) for t in tasks]`` in task order; see :func:`run_jobs`."""
+        tasks = list(tasks)
+        total = len(tasks)
+        results: list[R] = []
+        if self.workers == 1 or (total <= 1 and self._pool is None):
+            for task in tasks:
+                results.append(fn(task))
+                if progress is not None:
+                    progress(len(results), total)
+            return results
+        if self._pool is None:
+            ctx = multiprocessing.get_context("spawn")
+            self._pool = ctx.Pool(self.workers, initializer=_init_worker)
+        try:
+            for res in self._pool.imap(fn, tasks, chunksize=1):
+                results.append(res)
+                if progress is not None:
+                    progress(len(results), total)
+        except BaseException:
+            self.close(terminate=True)
+            raise
+        return results
 
 
 def run_jobs(fn: Callable[[T], R], tasks: Iterable[T], workers: int = 1,
@@ -53,31 +114,6 @@ def run_jobs(fn: Callable[[T], R], tasks: Iterable[T], workers: int = 1,
         KeyboardInterrupt: on Ctrl-C, after the workers were terminated.
         Exception: the first job's exception, after the workers were terminated.
     """
-    check_workers(workers)
     tasks = list(tasks)
-    total = len(tasks)
-    results: list[R] = []
-    if workers == 1 or total <= 1:
-        for task in tasks:
-            results.append(fn(task))
-            if progress is not None:
-                progress(len(results), total)
-        return results
-    ctx = multiprocessing.get_context("spawn")
-    pool = ctx.Pool(min(workers, total), initializer=_init_worker)
-    try:
-        for res in pool.imap(fn, tasks, chunksize=1):
-            results.append(res)
-            if progress is not None:
-                progress(len(results), total)
-    except BaseException:
-        previous = signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C waits
-        try:
-            pool.terminate()
-            pool.join()
-        finally:
-            signal.signal(signal.SIGINT, previous)
-        raise
-    pool.close()
-    pool.join()
-    return results
+    with JobPool(min(check_workers(workers), max(1, len(tasks)))) as pool:
+        return pool.map(fn, tasks, progress)

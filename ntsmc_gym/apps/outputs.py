@@ -36,6 +36,12 @@ __all__ = ["MARKER", "OutputSet", "atomic_write_json", "atomic_write_text", "che
 MARKER = ".ntsmc-gym-output"
 
 
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
 def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
     """Write ``text`` (UTF-8) to ``path`` atomically; creates parent directories."""
     path = Path(path)
@@ -44,6 +50,7 @@ def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
     try:
         with os.fdopen(fd, "w", encoding="utf-8") as fh:
             fh.write(text)
+        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; give the usual mode
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
@@ -108,6 +115,9 @@ class OutputSet:
     ``with OutputSet(out) as staging:`` write every file into ``staging``; on a normal exit
     the set replaces ``out`` at once, on an exception (Ctrl-C included) it is discarded.
 
+    The staging directory exists only inside the ``with`` block, so an interrupt before it
+    leaves nothing behind.
+
     Raises (at construction, before any work):
         ValueError: ``out`` is a file, not creatable or writable, or a non-empty directory
             that is not a previous output set.
@@ -121,15 +131,17 @@ class OutputSet:
                              "ntsmc-gym output set: refusing to replace it; choose a new or "
                              "empty directory")
         self.staging: Path | None = None
-        try:
+        try:  # prove the directory can be created here: make and remove a probe
             self.out.parent.mkdir(parents=True, exist_ok=True)
-            self.staging = Path(tempfile.mkdtemp(prefix=f".{self.out.name}.staging-",
-                                                 dir=self.out.parent))
+            os.rmdir(tempfile.mkdtemp(prefix=f".{self.out.name}.probe-", dir=self.out.parent))
         except OSError as exc:
             raise ValueError(f"cannot create output directory {str(out)!r}: {exc}") from None
 
     def __enter__(self) -> Path:
-        assert self.staging is not None
+        if self.staging is not None:
+            raise RuntimeError("OutputSet is not reentrant")
+        self.staging = Path(tempfile.mkdtemp(prefix=f".{self.out.name}.staging-",
+                                             dir=self.out.parent))
         return self.staging
 
     def __exit__(self, exc_type, exc, tb) -> None:

@@ -52,9 +52,12 @@ class ArmTrackingEnv(gym.Env):
     joint, rad), ``velocity_noise_std``, ``payload_mass``, ``link_mass_scale``.
 
     ## Arguments
-    ``scenario`` (``nominal``, ``noise``, ``disturbance``, ``mismatch``, ``full``) and any field
-    of :class:`~ntsmc_gym.envs.scenarios.ArmTrackingConfig` as a keyword; ``render_mode``
-    ``"rgb_array"`` (TinyRenderer, headless) or ``"human"`` (PyBullet GUI).
+    ``scenario`` (``nominal``, ``noise``, ``disturbance``, ``mismatch``, ``full``) and any knob
+    of :class:`~ntsmc_gym.envs.scenarios.ArmTrackingConfig` (its fields and its sections'
+    fields, :data:`~ntsmc_gym.envs.scenarios.FLAT_KNOBS`) as a keyword, or ``config=`` a whole
+    config; ``render_mode`` ``"rgb_array"`` (TinyRenderer, headless) or ``"human"`` (PyBullet
+    GUI). Bad values raise ``ValueError`` naming the knob, here, never later. After
+    :meth:`close`, ``reset``/``step``/``render`` raise ``RuntimeError``.
     """
 
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 30}
@@ -70,7 +73,8 @@ class ArmTrackingEnv(gym.Env):
             config = ArmTrackingConfig.from_scenario(scenario, **options)
         elif options:
             raise ValueError(f"pass either config or keyword options, not both: {sorted(options)}")
-        config.validate()
+        elif not isinstance(config, ArmTrackingConfig):
+            raise ValueError(f"config must be an ArmTrackingConfig, got {config!r}")
         if render_mode not in (None, "rgb_array", "human"):
             raise ValueError(
                 f"render_mode must be None, 'rgb_array' or 'human', got {render_mode!r}"
@@ -80,8 +84,11 @@ class ArmTrackingEnv(gym.Env):
         self.robot: RobotSpec = load_robot(config.robot, config.armature)
         n = self.robot.n_joints
         self.n_joints = n
-        e0 = np.broadcast_to(np.asarray(config.initial_error, dtype=float), (n,)).copy()
-        self._initial_error = e0
+        e0 = np.atleast_1d(np.asarray(config.reference.initial_error, dtype=float))
+        if e0.shape not in ((1,), (n,)):
+            raise ValueError(f"initial_error must be one number or {n} (one per joint), got "
+                             f"{config.reference.initial_error!r}")
+        self._initial_error = np.broadcast_to(e0, (n,)).copy()
         self.physics_freq = int(config.physics_freq)
         self.control_freq = int(config.control_freq)
         self.physics_dt = 1.0 / self.physics_freq
@@ -104,16 +111,21 @@ class ArmTrackingEnv(gym.Env):
             low.astype(np.float32), high.astype(np.float32), dtype=np.float32
         )
 
-        self._noise_cfg = config.noise()
-        self._dist_cfg = config.disturbance()
-        self._traj_cfg = config.trajectory_config()
+        self._noise_cfg = config.noise
+        self._dist_cfg = config.disturbance
+        self._traj_cfg = config.reference
+        mismatch = config.mismatch
+        self._payload_mass = mismatch.payload_mass
+        self._reward_scale = config.reward.reward_error_scale
+        self._effort_weight = config.reward.reward_effort_weight
         self._tau_max = self.robot.torque_limits.astype(float)
         self._lo = self.robot.joint_limits[:, 0]
         self._hi = self.robot.joint_limits[:, 1]
-        self._viscous = config.viscous_friction * self._tau_max
+        self._viscous = mismatch.viscous_friction * self._tau_max
         self._has_viscous = bool(self._viscous.any())
-        self._coulomb = config.coulomb_friction * self._tau_max
+        self._coulomb = mismatch.coulomb_friction * self._tau_max
         self._ee_force = np.asarray(self._dist_cfg.ee_force, dtype=float)
+        self._ee_force_time = self._dist_cfg.ee_force_time
         self._has_ee_force = bool(np.any(self._ee_force != 0.0))
         self._zero = np.zeros(n)
         #: the published task contract (:mod:`ntsmc_gym.spec`); wrappers update its layout
@@ -175,15 +187,15 @@ class ArmTrackingEnv(gym.Env):
             pb.changeDynamics(self._body, link, linearDamping=0.0, angularDamping=0.0,
                               jointDamping=0.0, physicsClientId=c)
         # Plant-only mismatch: mass scaling and payload, drawn per episode.
-        self._mass_scale = float(rng.uniform(*self.config.link_mass_scale))
+        self._mass_scale = float(rng.uniform(*self.config.mismatch.link_mass_scale))
         if self._mass_scale != 1.0:
             for link in self._joint_ids:
                 mass, _, inertia = pb.getDynamicsInfo(self._body, link, physicsClientId=c)[:3]
                 pb.changeDynamics(self._body, link, mass=mass * self._mass_scale,
                                   localInertiaDiagonal=[i * self._mass_scale for i in inertia],
                                   physicsClientId=c)
-        if self.config.payload_mass > 0.0 and self._tool_id >= 0:
-            m = self.config.payload_mass
+        if self._payload_mass > 0.0 and self._tool_id >= 0:
+            m = self._payload_mass
             i_sphere = 0.4 * m * 0.04**2  # solid sphere of radius 4 cm
             pb.changeDynamics(self._body, self._tool_id, mass=m,
                               localInertiaDiagonal=[i_sphere] * 3, physicsClientId=c)
@@ -215,7 +227,12 @@ class ArmTrackingEnv(gym.Env):
         self._pblock = j0
 
     # ------------------------------------------------------------------ gym API
+    def _raise_if_closed(self) -> None:
+        if self._client < 0:
+            raise RuntimeError("environment is closed; make a new one")
+
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        self._raise_if_closed()
         super().reset(seed=seed)
         streams = self.np_random.integers(0, 2**63 - 1, size=4)
         rng_traj, rng_noise, rng_dist, rng_plant = (np.random.default_rng(int(s)) for s in streams)
@@ -243,6 +260,7 @@ class ArmTrackingEnv(gym.Env):
 
     def step(self, action):
         if not self._episode_ready:
+            self._raise_if_closed()
             raise RuntimeError("call reset() before step()")
         a = np.asarray(action, dtype=float)
         if a.shape != (self.n_joints,):
@@ -265,7 +283,7 @@ class ArmTrackingEnv(gym.Env):
             if viscous is not None:
                 tau -= viscous * self._dq
             pb.setJointMotorControlArray(body, ids, torque_mode, forces=tau, physicsClientId=c)
-            if ee_force and self._pstep * self.physics_dt >= self._dist_cfg.ee_force_time:
+            if ee_force and self._pstep * self.physics_dt >= self._ee_force_time:
                 pos = pb.getLinkState(body, self._tool_id, physicsClientId=c)[0]
                 pb.applyExternalForce(body, self._tool_id, self._ee_force, pos, pb.WORLD_FRAME,
                                       physicsClientId=c)
@@ -285,8 +303,8 @@ class ArmTrackingEnv(gym.Env):
         if finite:
             out_of_limits = not inside
             e = self._q - info["q_ref"]
-            reward = (math.exp(-math.sqrt(float(e @ e)) / self.config.reward_error_scale)
-                      - self.config.reward_effort_weight * float(a @ a) / self.n_joints)
+            reward = (math.exp(-math.sqrt(float(e @ e)) / self._reward_scale)
+                      - self._effort_weight * float(a @ a) / self.n_joints)
         else:
             out_of_limits = False
             reward = -1.0
@@ -328,7 +346,7 @@ class ArmTrackingEnv(gym.Env):
             "tau_dist": self._tau_dist,
             "noise_std": self._zq_std[k],
             "velocity_noise_std": vstd,
-            "payload_mass": self.config.payload_mass,
+            "payload_mass": self._payload_mass,
             "link_mass_scale": self._mass_scale,
         }
         return obs, info
@@ -338,6 +356,7 @@ class ArmTrackingEnv(gym.Env):
         if self.render_mode is None:
             gym.logger.warn("render() called without render_mode; pass render_mode='rgb_array'")
             return None
+        self._raise_if_closed()
         if self.render_mode == "human":
             return None
         width, height = 320, 240

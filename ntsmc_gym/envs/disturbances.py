@@ -1,7 +1,7 @@
 """External disturbances on the plant, N·m per joint (and N at the end effector).
 
 ``tau_d(t) = sine + step + Ornstein-Uhlenbeck`` (band-limited random with correlation time
-``ou_tau``); each amplitude is a fraction of the joint's torque limit so that one setting
+``dist_ou_tau``); each amplitude is a fraction of the joint's torque limit so that one setting
 suits any arm. An external force (world frame, N) acts at the tool from ``ee_force_time`` on.
 """
 
@@ -12,36 +12,42 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.signal import lfilter
 
+from ntsmc_gym.envs.knobs import check_fields, documented, knob, number, span, vector
 
+
+@documented
 @dataclass(frozen=True)
 class DisturbanceConfig:
-    """Disturbance knobs; amplitudes as fractions of the torque limits."""
+    """Disturbance section of :class:`~ntsmc_gym.envs.ArmTrackingConfig`; amplitudes are
+    fractions of each joint's torque limit τ_max. Field names are the environment's keywords."""
 
-    sine_amplitude: float = 0.0
-    sine_frequency: tuple[float, float] = (0.5, 2.0)  # Hz, drawn per joint per episode
-    step_amplitude: float = 0.0
-    step_time: float = 1.0  # s
-    ou_std: float = 0.0  # stationary std
-    ou_tau: float = 0.05  # correlation time, s
-    ee_force: tuple[float, float, float] = (0.0, 0.0, 0.0)  # N, world frame
-    ee_force_time: float = 1.0  # s
+    dist_sine: float = knob(
+        0.0, "× τ_max", "amplitude of a sinusoidal joint torque", number(0.0, None))
+    dist_sine_freq: tuple[float, float] = knob(
+        (0.5, 2.0), "Hz (range)", "its frequency, drawn per joint per episode (random phase)",
+        span(0.0, None))
+    dist_step: float = knob(
+        0.0, "× τ_max", "amplitude of a torque step with a random sign per joint",
+        number(0.0, None))
+    dist_step_time: float = knob(
+        1.0, "s", "time of the step", number(0.0, None))
+    dist_ou: float = knob(
+        0.0, "× τ_max (std)", "stationary std of an Ornstein-Uhlenbeck torque",
+        number(0.0, None))
+    dist_ou_tau: float = knob(
+        0.05, "s", "its correlation time", number(0.0, None, lo_open=True))
+    ee_force: tuple[float, float, float] = knob(
+        (0.0, 0.0, 0.0), "N (world frame)", "external force at the tool", vector(3))
+    ee_force_time: float = knob(
+        1.5, "s", "time from which the force acts", number(0.0, None))
 
-    def validate(self) -> None:
-        for name in ("sine_amplitude", "step_amplitude", "ou_std"):
-            v = getattr(self, name)
-            if not (np.isfinite(v) and v >= 0):
-                raise ValueError(f"disturbance {name} must be a finite value >= 0, got {v!r}")
-        if not self.ou_tau > 0:
-            raise ValueError(f"disturbance ou_tau must be positive, got {self.ou_tau!r}")
-        lo, hi = self.sine_frequency
-        if not 0 <= lo <= hi:
-            raise ValueError(f"disturbance sine_frequency must be 0 <= lo <= hi, got {(lo, hi)!r}")
-        if len(self.ee_force) != 3 or not np.all(np.isfinite(self.ee_force)):
-            raise ValueError(f"ee_force must be 3 finite numbers (N), got {self.ee_force!r}")
+    def __post_init__(self) -> None:
+        check_fields(self)
 
     @property
     def active(self) -> bool:
-        return self.sine_amplitude > 0 or self.step_amplitude > 0 or self.ou_std > 0
+        """Whether any joint-torque disturbance is on (``ee_force`` is handled apart)."""
+        return self.dist_sine > 0 or self.dist_step > 0 or self.dist_ou > 0
 
 
 class JointDisturbance:
@@ -57,14 +63,14 @@ class JointDisturbance:
         n = torque_limits.shape[0]
         self.config = config
         self.rng = rng
-        self.sine_amp = config.sine_amplitude * torque_limits
-        self.sine_w = 2 * np.pi * rng.uniform(*config.sine_frequency, size=n)
+        self.sine_amp = config.dist_sine * torque_limits
+        self.sine_w = 2 * np.pi * rng.uniform(*config.dist_sine_freq, size=n)
         self.sine_phase = rng.uniform(0.0, 2 * np.pi, size=n)
-        self.step = config.step_amplitude * torque_limits * rng.choice([-1.0, 1.0], size=n)
-        self.ou_std = config.ou_std * torque_limits
-        self._ou_decay = np.exp(-dt / config.ou_tau)
+        self.step = config.dist_step * torque_limits * rng.choice([-1.0, 1.0], size=n)
+        self.ou_std = config.dist_ou * torque_limits
+        self._ou_decay = np.exp(-dt / config.dist_ou_tau)
         self._ou_kick = self.ou_std * np.sqrt(1.0 - self._ou_decay**2)
-        self.ou = self.ou_std * rng.standard_normal(n) if config.ou_std > 0 else np.zeros(n)
+        self.ou = self.ou_std * rng.standard_normal(n) if config.dist_ou > 0 else np.zeros(n)
         self.zero = np.zeros(n)
 
     def block(self, times: np.ndarray) -> np.ndarray:
@@ -76,9 +82,9 @@ class JointDisturbance:
         if not c.active:
             return np.zeros((k, n))
         tau = self.sine_amp * np.sin(self.sine_w * times[:, None] + self.sine_phase)
-        if c.step_amplitude > 0:
-            tau = tau + (times[:, None] >= c.step_time) * self.step
-        if c.ou_std > 0:
+        if c.dist_step > 0:
+            tau = tau + (times[:, None] >= c.dist_step_time) * self.step
+        if c.dist_ou > 0:
             kicks = self._ou_kick * self.rng.standard_normal((k, n))
             ou = lfilter([1.0], [1.0, -self._ou_decay], kicks, axis=0,
                          zi=(self._ou_decay * self.ou)[None, :])[0]

@@ -1,8 +1,8 @@
 """Measurement noise whose statistics the controller is not told.
 
-Per episode a standard deviation is drawn per joint from ``std_range``; it may drift during the
-episode (a slow sinusoid of relative amplitude ``drift`` and period ``drift_period``). The
-distribution is Gaussian or Student-t (scaled to the same standard deviation), rare outliers
+Per episode a standard deviation is drawn per joint from ``noise_std``; it may drift during the
+episode (a slow sinusoid of relative amplitude ``noise_drift`` and period ``noise_drift_period``).
+The distribution is Gaussian or Student-t (scaled to the same standard deviation), rare outliers
 of ``outlier_scale`` standard deviations are added with probability ``outlier_prob`` per sample,
 and the encoder quantizes the position to ``quantization`` rad.
 """
@@ -13,42 +13,45 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ntsmc_gym.envs.knobs import check_fields, choice, documented, knob, number, span
 
+
+@documented
 @dataclass(frozen=True)
 class NoiseConfig:
-    """Measurement-noise knobs (positions in rad, velocities in rad/s)."""
+    """Measurement-noise section of :class:`~ntsmc_gym.envs.ArmTrackingConfig`.
 
-    std_range: tuple[float, float] = (0.0, 0.0)
-    velocity_std_range: tuple[float, float] = (0.0, 0.0)
-    distribution: str = "gaussian"  # or "student_t"
-    dof: float = 3.0
-    drift: float = 0.0
-    drift_period: float = 4.0
-    outlier_prob: float = 0.0
-    outlier_scale: float = 20.0
-    quantization: float = 0.0
+    Field names are the environment's keyword arguments. Bounds keep every observation finite
+    (a std above 1 rad is no longer a measurement).
+    """
 
-    def validate(self) -> None:
-        for name in ("std_range", "velocity_std_range"):
-            lo, hi = getattr(self, name)
-            if not (np.isfinite(lo) and np.isfinite(hi)) or lo < 0 or hi < lo:
-                raise ValueError(f"noise {name} must satisfy 0 <= lo <= hi, got {(lo, hi)!r}")
-        if self.distribution not in ("gaussian", "student_t"):
-            raise ValueError(
-                f"noise distribution must be 'gaussian' or 'student_t', got {self.distribution!r}"
-            )
-        if self.distribution == "student_t" and not self.dof > 2:
-            raise ValueError(f"student_t noise needs dof > 2 (finite variance), got {self.dof!r}")
-        if not 0 <= self.drift < 1:
-            raise ValueError(f"noise drift must be in [0, 1), got {self.drift!r}")
-        if not self.drift_period > 0:
-            raise ValueError(f"noise drift_period must be positive, got {self.drift_period!r}")
-        if not 0 <= self.outlier_prob <= 1:
-            raise ValueError(f"noise outlier_prob must be in [0, 1], got {self.outlier_prob!r}")
-        if self.outlier_scale < 0:
-            raise ValueError(f"noise outlier_scale must be >= 0, got {self.outlier_scale!r}")
-        if self.quantization < 0:
-            raise ValueError(f"noise quantization must be >= 0, got {self.quantization!r}")
+    noise_std: tuple[float, float] = knob(
+        (0.0, 0.0), "rad (std range, per joint)",
+        "position-noise std, drawn per joint per episode in [a, b]", span(0.0, 1.0))
+    velocity_noise_std: tuple[float, float] = knob(
+        (0.0, 0.0), "rad/s (std range, only with measure_velocity)",
+        "velocity-noise std, drawn per joint per episode", span(0.0, 100.0))
+    noise_distribution: str = knob(
+        "gaussian", "-", "`gaussian` or `student_t` (scaled to the same std)",
+        choice(("gaussian", "student_t")))
+    noise_dof: float = knob(
+        3.0, "-", "Student-t degrees of freedom (> 2: finite variance)",
+        number(2.0, None, lo_open=True))
+    noise_drift: float = knob(
+        0.0, "relative", "amplitude of a slow sinusoidal drift of the std, in [0, 1)",
+        number(0.0, 1.0, hi_open=True))
+    noise_drift_period: float = knob(
+        4.0, "s", "period of the drift", number(1e-3, None))
+    outlier_prob: float = knob(
+        0.0, "per sample", "probability of an outlier", number(0.0, 1.0))
+    outlier_scale: float = knob(
+        20.0, "× std", "std of an outlier, in multiples of the noise std", number(0.0, 1e3))
+    quantization: float = knob(
+        0.0, "rad", "encoder resolution (0 = off; 1e-12 to 1 rad)",
+        number(1e-12, 1.0, zero_ok=True))
+
+    def __post_init__(self) -> None:
+        check_fields(self)
 
 
 class MeasurementNoise:
@@ -57,23 +60,25 @@ class MeasurementNoise:
     def __init__(self, config: NoiseConfig, n: int, rng: np.random.Generator) -> None:
         self.config = config
         self.rng = rng
-        self.base_std = rng.uniform(*config.std_range, size=n)
-        self.base_velocity_std = rng.uniform(*config.velocity_std_range, size=n)
+        self.base_std = rng.uniform(*config.noise_std, size=n)
+        self.base_velocity_std = rng.uniform(*config.velocity_noise_std, size=n)
         self.drift_phase = rng.uniform(0.0, 2 * np.pi, size=n)
-        self._scale_t = np.sqrt((config.dof - 2.0) / config.dof) if config.dof > 2 else 1.0
+        dof = config.noise_dof
+        self._scale_t = np.sqrt((dof - 2.0) / dof)
 
     def level(self, times: np.ndarray) -> np.ndarray:
         """Relative noise level (k, n) at times (k,) s (ones without drift)."""
         c = self.config
         times = np.asarray(times, dtype=float)[:, None]
-        if c.drift == 0.0:
+        if c.noise_drift == 0.0:
             return np.ones((times.shape[0], self.base_std.shape[0]))
-        return 1.0 + c.drift * np.sin(2 * np.pi * times / c.drift_period + self.drift_phase)
+        return 1.0 + c.noise_drift * np.sin(2 * np.pi * times / c.noise_drift_period
+                                            + self.drift_phase)
 
     def _sample(self, std: np.ndarray) -> np.ndarray:
         c = self.config
-        if c.distribution == "student_t":
-            e = self.rng.standard_t(c.dof, size=std.shape) * self._scale_t
+        if c.noise_distribution == "student_t":
+            e = self.rng.standard_t(c.noise_dof, size=std.shape) * self._scale_t
         else:
             e = self.rng.standard_normal(std.shape)
         e = e * std
@@ -89,9 +94,11 @@ class MeasurementNoise:
         return self._sample(std), std
 
     def velocity_block(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Additive velocity noise (k, n) rad/s and its true std (k, n) at ``times`` (k,)."""
         std = self.base_velocity_std * self.level(times)
         return self._sample(std), std
 
     def quantize(self, z: np.ndarray) -> np.ndarray:
+        """Positions ``z`` rounded to the encoder resolution (unchanged when it is 0)."""
         step = self.config.quantization
         return np.rint(z / step) * step if step > 0.0 else z

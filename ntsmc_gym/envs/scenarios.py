@@ -1,172 +1,46 @@
 """Configuration of the arm-tracking task and the named scenarios.
 
-Every knob is a field of :class:`ArmTrackingConfig` and a keyword argument of the environment;
-a scenario is only a set of defaults for some of them (:data:`SCENARIOS`). Fractions refer to
-each joint's torque limit so that the same scenario suits any arm.
+:class:`ArmTrackingConfig` holds the robot and timing knobs directly and the others in frozen
+sections (``reference``, ``noise``, ``disturbance``, ``mismatch``, ``reward``). Every field of
+a section *is* a keyword argument of ``gym.make`` under its own name (``noise_std`` is
+``config.noise.noise_std``), so the default, unit, description and check of a knob are written
+once, where the field is declared; :data:`FLAT_KNOBS` maps each keyword to its section and is
+checked for duplicates at import. A scenario is only a set of keyword defaults
+(:data:`SCENARIOS`); fractions refer to each joint's torque limit so that one scenario suits any
+arm. A config is validated when it is built: a bad value raises ``ValueError`` naming the field.
+
+>>> cfg = ArmTrackingConfig.from_scenario("noise", dist_step=0.01)
+>>> cfg.noise.noise_std, cfg.disturbance.dist_step, cfg.flat()["outlier_scale"]
+((0.001, 0.003), 0.01, 10.0)
 """
 
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable
+from collections.abc import Mapping
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
 from ntsmc_gym.envs.disturbances import DisturbanceConfig
+from ntsmc_gym.envs.knobs import (
+    check_fields,
+    choice,
+    documented,
+    flag,
+    fmt,
+    knob,
+    knob_rows,
+    number,
+    path_or_name,
+    span,
+)
 from ntsmc_gym.envs.noise import NoiseConfig
 from ntsmc_gym.envs.trajectories import TrajectoryConfig
 
-
-@dataclass(frozen=True)
-class ArmTrackingConfig:
-    """All knobs of ``ntsmc_gym/ArmTracking-v0``.
-
-    Robot and timing:
-        robot: ``"puma560"``, ``"ur5"`` or a URDF path. armature: PUMA motor armature
-        (``None`` = robot default, on for the PUMA 560). physics_freq / control_freq: Hz, the
-        first a multiple of the second. episode_seconds: episode length, s.
-    Observation:
-        measure_velocity: also measure joint velocities (noisy) instead of positions only.
-    Reference:
-        trajectory: ``"sine"``, ``"multisine"``, ``"minjerk"`` or a callable
-        ``t -> (q_d, dq_d, ddq_d)``. traj_amplitude (rad) and traj_frequency (Hz): (lo, hi)
-        ranges drawn per joint per episode. initial_error: rad, added to q_d(0) with a random
-        sign per joint.
-    Measurement noise (hidden from the controller):
-        noise_std: (lo, hi) std range of position noise, rad, drawn per joint per episode.
-        velocity_noise_std: same for velocities, rad/s. noise_distribution: ``"gaussian"`` or
-        ``"student_t"`` (with noise_dof). noise_drift: relative amplitude of a slow sinusoidal
-        drift of the std, period noise_drift_period s. outlier_prob / outlier_scale: rare
-        outliers of outlier_scale std. quantization: encoder resolution, rad.
-    Disturbances (fractions of the torque limits):
-        dist_sine (+ dist_sine_freq Hz range), dist_step (from dist_step_time s), dist_ou
-        (Ornstein-Uhlenbeck std, correlation time dist_ou_tau s), ee_force (N, world frame, at
-        the tool from ee_force_time s).
-    Model mismatch (plant only, never in the nominal model):
-        payload_mass: kg at the tool. link_mass_scale: (lo, hi) factor on every link's mass and
-        inertia, drawn per episode. viscous_friction: N·m·s/rad per unit torque limit.
-        coulomb_friction: fraction of the torque limit.
-    Reward (for RL; the metrics do not use it):
-        ``r = exp(-||e|| / reward_error_scale) - reward_effort_weight * mean(a²)``.
-    """
-
-    robot: str = "puma560"
-    armature: bool | None = None
-    physics_freq: int = 1000
-    control_freq: int = 500
-    episode_seconds: float = 4.0
-    measure_velocity: bool = False
-    trajectory: str | Callable = "sine"
-    traj_amplitude: tuple[float, float] = (0.2, 0.5)
-    traj_frequency: tuple[float, float] = (0.1, 0.4)
-    initial_error: float | tuple[float, ...] = 0.0
-    noise_std: tuple[float, float] = (0.0, 0.0)
-    velocity_noise_std: tuple[float, float] = (0.0, 0.0)
-    noise_distribution: str = "gaussian"
-    noise_dof: float = 3.0
-    noise_drift: float = 0.0
-    noise_drift_period: float = 4.0
-    outlier_prob: float = 0.0
-    outlier_scale: float = 20.0
-    quantization: float = 0.0
-    dist_sine: float = 0.0
-    dist_sine_freq: tuple[float, float] = (0.5, 2.0)
-    dist_step: float = 0.0
-    dist_step_time: float = 1.0
-    dist_ou: float = 0.0
-    dist_ou_tau: float = 0.05
-    ee_force: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    ee_force_time: float = 1.5
-    payload_mass: float = 0.0
-    link_mass_scale: tuple[float, float] = (1.0, 1.0)
-    viscous_friction: float = 0.0
-    coulomb_friction: float = 0.0
-    reward_error_scale: float = 0.1
-    reward_effort_weight: float = 0.01
-    scenario: str = field(default="nominal")
-
-    # ------------------------------------------------------------------ derived pieces
-    def noise(self) -> NoiseConfig:
-        return NoiseConfig(
-            std_range=tuple(self.noise_std),
-            velocity_std_range=tuple(self.velocity_noise_std),
-            distribution=self.noise_distribution,
-            dof=self.noise_dof,
-            drift=self.noise_drift,
-            drift_period=self.noise_drift_period,
-            outlier_prob=self.outlier_prob,
-            outlier_scale=self.outlier_scale,
-            quantization=self.quantization,
-        )
-
-    def disturbance(self) -> DisturbanceConfig:
-        return DisturbanceConfig(
-            sine_amplitude=self.dist_sine,
-            sine_frequency=tuple(self.dist_sine_freq),
-            step_amplitude=self.dist_step,
-            step_time=self.dist_step_time,
-            ou_std=self.dist_ou,
-            ou_tau=self.dist_ou_tau,
-            ee_force=tuple(float(f) for f in self.ee_force),
-            ee_force_time=self.ee_force_time,
-        )
-
-    def trajectory_config(self) -> TrajectoryConfig:
-        return TrajectoryConfig(
-            kind=self.trajectory,
-            amplitude=tuple(self.traj_amplitude),
-            frequency=tuple(self.traj_frequency),
-        )
-
-    def validate(self) -> None:
-        """Raise ``ValueError`` naming the first bad value."""
-        for name in ("physics_freq", "control_freq"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int | np.integer) or v <= 0:
-                raise ValueError(f"{name} must be a positive integer (Hz), got {v!r}")
-        if self.physics_freq % self.control_freq != 0:
-            raise ValueError(
-                f"physics_freq={self.physics_freq} must be a multiple of "
-                f"control_freq={self.control_freq}"
-            )
-        if not (np.isfinite(self.episode_seconds) and self.episode_seconds > 0):
-            raise ValueError(f"episode_seconds must be positive, got {self.episode_seconds!r}")
-        kinds = ("sine", "multisine", "minjerk")
-        if not callable(self.trajectory) and self.trajectory not in kinds:
-            raise ValueError(
-                f"unknown trajectory {self.trajectory!r}: expected 'sine', 'multisine', "
-                "'minjerk' or a callable t -> (q_d, dq_d, ddq_d)"
-            )
-        for name in ("traj_amplitude", "traj_frequency", "link_mass_scale"):
-            lo, hi = getattr(self, name)
-            if not (np.isfinite(lo) and np.isfinite(hi)) or lo < 0 or hi < lo:
-                raise ValueError(f"{name} must satisfy 0 <= lo <= hi, got {(lo, hi)!r}")
-        if self.link_mass_scale[0] <= 0:
-            raise ValueError(f"link_mass_scale must be positive, got {self.link_mass_scale!r}")
-        e0 = np.asarray(self.initial_error, dtype=float)
-        if not np.all(np.isfinite(e0)):
-            raise ValueError(f"initial_error must be finite, got {self.initial_error!r}")
-        for name in ("payload_mass", "viscous_friction", "coulomb_friction"):
-            v = getattr(self, name)
-            if not (np.isfinite(v) and v >= 0):
-                raise ValueError(f"{name} must be a finite value >= 0, got {v!r}")
-        if not self.reward_error_scale > 0:
-            raise ValueError(f"reward_error_scale must be > 0, got {self.reward_error_scale!r}")
-        self.noise().validate()
-        self.disturbance().validate()
-
-    @classmethod
-    def from_scenario(cls, scenario: str = "nominal", **overrides) -> ArmTrackingConfig:
-        """The scenario's defaults, then ``overrides`` (any field). Unknown keys raise."""
-        if scenario not in SCENARIOS:
-            raise ValueError(f"unknown scenario {scenario!r}: expected one of {list(SCENARIOS)}")
-        names = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(overrides) - names)
-        if unknown:
-            raise ValueError(f"unknown environment option(s) {unknown}; valid: {sorted(names)}")
-        return cls(**{**SCENARIOS[scenario], **overrides, "scenario": scenario})
-
+__all__ = ["FLAT_KNOBS", "SCENARIOS", "ArmTrackingConfig", "MismatchConfig", "RewardConfig",
+           "scenario_table_markdown"]
 
 _NOISE = dict(
     noise_std=(1e-3, 3e-3),
@@ -196,4 +70,215 @@ SCENARIOS: dict[str, dict] = {
     "mismatch": dict(_MISMATCH),
     "full": {**_NOISE, **_DISTURBANCE, **_MISMATCH},
 }
-"""Scenario name -> field overrides (see the README's table)."""
+"""Scenario name -> keyword overrides (see the README's table, :func:`scenario_table_markdown`)."""
+
+#: At most this many physics steps per control step (memory of the precomputed blocks).
+MAX_SUBSTEPS = 1000
+
+
+@documented
+@dataclass(frozen=True)
+class MismatchConfig:
+    """Model-mismatch section: changes of the plant only, never of the nominal model."""
+
+    payload_mass: float = knob(
+        0.0, "kg", "point-like payload at the tool (a 4 cm solid sphere)", number(0.0, None))
+    link_mass_scale: tuple[float, float] = knob(
+        (1.0, 1.0), "factor range", "factor on every link's mass and inertia, drawn per episode",
+        span(0.0, None, lo_open=True))
+    viscous_friction: float = knob(
+        0.0, "× τ_max per rad/s", "viscous joint friction", number(0.0, None))
+    coulomb_friction: float = knob(
+        0.0, "× τ_max", "Coulomb joint friction (with stiction)", number(0.0, None))
+
+    def __post_init__(self) -> None:
+        check_fields(self)
+
+
+@documented
+@dataclass(frozen=True)
+class RewardConfig:
+    """Reward section (for RL; the metrics do not use it):
+    ``r = exp(-||q - q_ref|| / reward_error_scale) - reward_effort_weight · mean(a²)``."""
+
+    reward_error_scale: float = knob(
+        0.1, "rad", "tracking error at which the reward falls to 1/e",
+        number(0.0, None, lo_open=True))
+    reward_effort_weight: float = knob(
+        0.01, "-", "weight of the mean squared normalized action", number(0.0, None))
+
+    def __post_init__(self) -> None:
+        check_fields(self)
+
+
+def _section(cls: type) -> Any:
+    return field(default_factory=cls, metadata={"section": cls})
+
+
+@dataclass(frozen=True)
+class ArmTrackingConfig:
+    """All knobs of ``ntsmc_gym/ArmTracking-v0``: robot and timing fields, then sections.
+
+    Build it with :meth:`from_scenario` (a scenario's defaults plus keyword overrides, as
+    ``gym.make`` does) or directly from sections, e.g.
+    ``ArmTrackingConfig(noise=NoiseConfig(noise_std=0.002))``; :meth:`replace` changes
+    keywords, :meth:`flat` lists them all. Every keyword of ``gym.make``:
+    """
+
+    robot: str = knob(
+        "puma560", "-", "`puma560`, `ur5` or the path of a URDF with revolute joints",
+        path_or_name)
+    armature: bool | None = knob(
+        None, "-", "PUMA 560 motor armature (None = robot default, on for the PUMA 560)",
+        flag(none_ok=True))
+    physics_freq: int = knob(
+        1000, "Hz", "plant integration rate (a multiple of control_freq)",
+        number(1, 100_000, integer=True))
+    control_freq: int = knob(
+        500, "Hz", "control rate (the action is held over a control period)",
+        number(1, 100_000, integer=True))
+    episode_seconds: float = knob(
+        4.0, "s", "episode length (at least one control period)",
+        number(0.0, None, lo_open=True))
+    measure_velocity: bool = knob(
+        False, "-", "also measure joint velocities (noisy)", flag())
+    scenario: str = knob(
+        "nominal", "-", "name of the scenario whose defaults were used", choice(tuple(SCENARIOS)))
+    reference: TrajectoryConfig = _section(TrajectoryConfig)
+    noise: NoiseConfig = _section(NoiseConfig)
+    disturbance: DisturbanceConfig = _section(DisturbanceConfig)
+    mismatch: MismatchConfig = _section(MismatchConfig)
+    reward: RewardConfig = _section(RewardConfig)
+
+    def __post_init__(self) -> None:
+        check_fields(self)
+        for f in dataclasses.fields(self):
+            cls = f.metadata.get("section")
+            value = getattr(self, f.name)
+            if cls is None or isinstance(value, cls):
+                continue
+            if not isinstance(value, Mapping):
+                raise ValueError(f"{f.name} must be a {cls.__name__} or a mapping of its "
+                                 f"fields, got {value!r}")
+            unknown = sorted(set(value) - {g.name for g in dataclasses.fields(cls)})
+            if unknown:
+                raise ValueError(f"unknown {f.name} field(s) {unknown}")
+            object.__setattr__(self, f.name, cls(**value))
+        self._check_across_sections()
+
+    def _check_across_sections(self) -> None:
+        pf, cf = self.physics_freq, self.control_freq
+        if pf % cf != 0:
+            raise ValueError(f"physics_freq={pf} must be a multiple of control_freq={cf}")
+        if pf // cf > MAX_SUBSTEPS:
+            raise ValueError(f"physics_freq / control_freq = {pf}/{cf} exceeds {MAX_SUBSTEPS} "
+                             "physics steps per control step")
+        if round(self.episode_seconds * cf) < 1:
+            raise ValueError(f"episode_seconds={self.episode_seconds!r} is shorter than one "
+                             f"control period (1/control_freq = 1/{cf} s)")
+        ref = self.reference
+        if ref.trajectory == "multisine":
+            top, of = ref.traj_frequency[1] * ref.traj_components, (
+                f"traj_frequency={ref.traj_frequency!r} times traj_components="
+                f"{ref.traj_components} (harmonics)")
+        else:
+            top, of = ref.traj_frequency[1], f"traj_frequency={ref.traj_frequency!r}"
+        if top > cf / 2:
+            raise ValueError(f"{of} exceeds the Nyquist frequency of control_freq={cf} Hz")
+        if ref.traj_segment_seconds < 1.0 / cf:
+            raise ValueError(f"traj_segment_seconds={ref.traj_segment_seconds!r} is shorter "
+                             f"than one control period (1/control_freq = 1/{cf} s)")
+        if self.disturbance.dist_sine_freq[1] > pf / 2:
+            raise ValueError(f"dist_sine_freq={self.disturbance.dist_sine_freq!r} exceeds the "
+                             f"Nyquist frequency of physics_freq={pf} Hz")
+
+    # ------------------------------------------------------------------ flat keywords
+    @classmethod
+    def from_scenario(cls, scenario: str = "nominal", **overrides: Any) -> ArmTrackingConfig:
+        """The scenario's defaults, then ``overrides`` (any keyword of :data:`FLAT_KNOBS`).
+
+        Raises:
+            ValueError: unknown scenario or keyword (listing the valid ones), or a bad value.
+        """
+        if not isinstance(scenario, str) or scenario not in SCENARIOS:
+            raise ValueError(f"unknown scenario {scenario!r}: expected one of {list(SCENARIOS)}")
+        return cls._from_flat({**SCENARIOS[scenario], **overrides, "scenario": scenario})
+
+    @classmethod
+    def _from_flat(cls, flat: Mapping[str, Any]) -> ArmTrackingConfig:
+        unknown = sorted(set(flat) - set(FLAT_KNOBS))
+        if unknown:
+            raise ValueError(f"unknown environment option(s) {unknown}; valid: "
+                             f"{sorted(FLAT_KNOBS)}")
+        kwargs: dict[str, Any] = {k: v for k, v in flat.items() if FLAT_KNOBS[k] is None}
+        for name, sec in _SECTIONS.items():
+            kwargs[name] = sec(**{k: v for k, v in flat.items() if FLAT_KNOBS[k] == name})
+        return cls(**kwargs)
+
+    def flat(self) -> dict[str, Any]:
+        """Every keyword and its value (robot and timing first, then section by section)."""
+        return {k: getattr(self if sec is None else getattr(self, sec), k)
+                for k, sec in FLAT_KNOBS.items()}
+
+    def replace(self, **overrides: Any) -> ArmTrackingConfig:
+        """A copy with some keywords changed (use :meth:`from_scenario` for another scenario)."""
+        if "scenario" in overrides:
+            raise ValueError("replace() keeps the scenario; use from_scenario(scenario, ...)")
+        return self._from_flat({**self.flat(), **overrides})
+
+
+_SECTIONS: dict[str, type] = {f.name: f.metadata["section"]
+                              for f in dataclasses.fields(ArmTrackingConfig)
+                              if "section" in f.metadata}
+
+
+def _flat_index() -> dict[str, str | None]:
+    """Keyword -> section attribute (``None``: a direct field); raises on a duplicate name."""
+    index: dict[str, str | None] = {}
+    groups = [(None, ArmTrackingConfig)] + list(_SECTIONS.items())
+    for sec, cls in groups:
+        for name, *_ in knob_rows(cls):
+            if name in index or name in _SECTIONS:
+                raise TypeError(f"knob {name!r} of {cls.__name__} is not unique")
+            index[name] = sec
+        undocumented = [f.name for f in dataclasses.fields(cls)
+                        if "unit" not in f.metadata and "section" not in f.metadata]
+        if undocumented:
+            raise TypeError(f"{cls.__name__} fields {undocumented} are not knobs")
+    return index
+
+
+FLAT_KNOBS: dict[str, str | None] = _flat_index()
+"""Every keyword of ``gym.make`` -> the section holding it (``None``: a direct field)."""
+
+_unknown_in_scenarios = sorted({k for v in SCENARIOS.values() for k in v} - set(FLAT_KNOBS))
+if _unknown_in_scenarios:
+    raise TypeError(f"SCENARIOS set unknown knobs {_unknown_in_scenarios}")
+
+
+def _knob_rows_all() -> list[tuple[str, str | None, str, Any, str]]:
+    rows = [(n, None, u, d, doc) for n, u, d, doc in knob_rows(ArmTrackingConfig)]
+    for sec, cls in _SECTIONS.items():
+        rows += [(n, sec, u, d, doc) for n, u, d, doc in knob_rows(cls)]
+    return rows
+
+
+ArmTrackingConfig.__doc__ = (ArmTrackingConfig.__doc__ or "").rstrip() + "\n\n" + "\n".join(
+    ["    | knob | section | unit | default | description |", "    |---|---|---|---|---|"]
+    + [f"    | `{n}` | {s or '-'} | {u} | {fmt(d)} | {doc} |"
+       for n, s, u, d, doc in _knob_rows_all()]
+) + "\n"
+
+
+def scenario_table_markdown() -> str:
+    """The README's scenario table: every knob of each section some scenario changes, its unit
+    and its value in each scenario (the ``nominal`` column is the default)."""
+    configs = {s: ArmTrackingConfig.from_scenario(s).flat() for s in SCENARIOS}
+    touched = {FLAT_KNOBS[k] for v in SCENARIOS.values() for k in v}
+    head = ["knob", "unit"] + [f"`{s}`" for s in SCENARIOS]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for name, sec, unit, _, _ in _knob_rows_all():
+        if sec in touched:
+            cells = [f"`{name}`", unit] + [fmt(configs[s][name]) for s in SCENARIOS]
+            lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"

@@ -14,6 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ntsmc_gym.envs.knobs import check_fields, choice, documented, knob, number, per_joint, span
+
 Reference = Callable[[float], tuple[np.ndarray, np.ndarray, np.ndarray]]
 
 
@@ -84,26 +86,39 @@ def sample_reference(
     return tuple(np.array([o[i] for o in out]) for i in range(3))
 
 
+TRAJECTORIES = ("sine", "multisine", "minjerk")
+
+
+@documented
 @dataclass(frozen=True)
 class TrajectoryConfig:
-    """How references are drawn each episode.
+    """Reference section of :class:`~ntsmc_gym.envs.ArmTrackingConfig`: how each episode's
+    reference is drawn (inside the joint limits minus ``traj_margin``). Field names are the
+    environment's keywords."""
 
-    Attributes:
-        kind: ``"sine"``, ``"multisine"``, ``"minjerk"``, or a callable ``t -> (q_d, dq_d, ddq_d)``.
-        amplitude: (lo, hi) range of the per-joint amplitude, rad (clipped to the limits).
-        frequency: (lo, hi) range of the per-joint frequency, Hz.
-        margin: distance kept from the joint limits, rad.
-        n_components: sines per joint for ``multisine``.
-        n_via: via points for ``minjerk``; segment_seconds: duration of each segment, s.
-    """
+    trajectory: str | Reference = knob(
+        "sine", "-", "`sine`, `multisine`, `minjerk` or a callable t -> (q_d, dq_d, ddq_d)",
+        choice(TRAJECTORIES, callable_ok=True))
+    traj_amplitude: tuple[float, float] = knob(
+        (0.2, 0.5), "rad (range)", "per-joint amplitude, drawn per episode (clipped to the "
+        "limits)", span(0.0, None))
+    traj_frequency: tuple[float, float] = knob(
+        (0.1, 0.4), "Hz (range)", "per-joint frequency, drawn per episode (harmonics for "
+        "`multisine`)", span(0.0, None))
+    traj_margin: float = knob(
+        0.15, "rad", "distance kept from the joint limits", number(0.0, None))
+    traj_components: int = knob(
+        3, "-", "sines per joint of `multisine`", number(1, 64, integer=True))
+    traj_via_points: int = knob(
+        4, "-", "random via points of `minjerk`", number(1, 1000, integer=True))
+    traj_segment_seconds: float = knob(
+        1.5, "s", "duration of each `minjerk` segment", number(0.0, None, lo_open=True))
+    initial_error: float | tuple[float, ...] = knob(
+        0.0, "rad (scalar or per joint)", "added to q_d(0) with a random sign per joint",
+        per_joint)
 
-    kind: str | Reference = "sine"
-    amplitude: tuple[float, float] = (0.2, 0.5)
-    frequency: tuple[float, float] = (0.1, 0.4)
-    margin: float = 0.15
-    n_components: int = 3
-    n_via: int = 4
-    segment_seconds: float = 1.5
+    def __post_init__(self) -> None:
+        check_fields(self)
 
 
 def make_reference(
@@ -113,28 +128,28 @@ def make_reference(
     rng: np.random.Generator,
 ) -> Reference:
     """Draw one episode's reference around ``home`` (n,) inside ``limits`` (n, 2)."""
-    if callable(config.kind):
-        return config.kind
+    if callable(config.trajectory):
+        return config.trajectory
     n = home.shape[0]
-    lo, hi = limits[:, 0] + config.margin, limits[:, 1] - config.margin
+    margin = config.traj_margin
+    lo, hi = limits[:, 0] + margin, limits[:, 1] - margin
     room = np.maximum(np.minimum(home - lo, hi - home), 0.0)
-    if config.kind == "sine":
-        amp = np.minimum(rng.uniform(*config.amplitude, size=n), room)
-        freq = rng.uniform(*config.frequency, size=n)
+    if config.trajectory == "sine":
+        amp = np.minimum(rng.uniform(*config.traj_amplitude, size=n), room)
+        freq = rng.uniform(*config.traj_frequency, size=n)
         phase = rng.uniform(0.0, 2 * np.pi, size=n)
         return MultiSineReference(home.copy(), amp[:, None], freq[:, None], phase[:, None])
-    if config.kind == "multisine":
-        k = config.n_components
-        amp = rng.uniform(*config.amplitude, size=(n, k)) / k
+    if config.trajectory == "multisine":
+        k = config.traj_components
+        amp = rng.uniform(*config.traj_amplitude, size=(n, k)) / k
         amp *= np.minimum(1.0, room / np.maximum(amp.sum(axis=1), 1e-12))[:, None]
-        freq = rng.uniform(*config.frequency, size=(n, k)) * np.arange(1, k + 1)
+        freq = rng.uniform(*config.traj_frequency, size=(n, k)) * np.arange(1, k + 1)
         phase = rng.uniform(0.0, 2 * np.pi, size=(n, k))
         return MultiSineReference(home.copy(), amp, freq, phase)
-    if config.kind == "minjerk":
-        span = np.minimum(config.amplitude[1], room)
-        offsets = rng.uniform(-1.0, 1.0, size=(config.n_via, n)) * span
+    if config.trajectory == "minjerk":
+        span_ = np.minimum(config.traj_amplitude[1], room)
+        offsets = rng.uniform(-1.0, 1.0, size=(config.traj_via_points, n)) * span_
         via = np.vstack([home, home + offsets])
-        return MinJerkReference(via, config.segment_seconds)
-    raise ValueError(
-        f"unknown trajectory {config.kind!r}: expected 'sine', 'multisine', 'minjerk' or a callable"
-    )
+        return MinJerkReference(via, config.traj_segment_seconds)
+    raise ValueError(f"unknown trajectory {config.trajectory!r}: expected one of "
+                     f"{list(TRAJECTORIES)} or a callable")

@@ -21,7 +21,7 @@ with ``d_k = (1 - b) / (1 - b**(k + 1 + prior_count))``
 ``prior_count`` lets the initial ``R``/``Q`` count as that many pseudo-samples
 (0 = classical: the first sample replaces the prior).
 
-**Choice for the arm (documented per ALGORITHMS.md):** estimating Q and R together is
+**Choice for the arm (see docs/algorithms.md):** estimating Q and R together is
 poorly identifiable (an innovation can be blamed on either), so the default is
 ``adapt="R"`` with Q fixed.  ``adapt="Q"``, ``"RQ"`` and ``"alternate"`` (blocks of
 ``alternate_period`` updates adapting R, then Q) are available for experiments.

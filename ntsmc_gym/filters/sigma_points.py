@@ -12,7 +12,7 @@ Default ``alpha = 0.6``: with ``kappa = 0`` the weights depend on ``alpha`` only
 positive combination plus one moderate negative mean weight); ``alpha = 0.6`` gives
 ``W0m = -1.78``, ``W0c = 0.86`` and points ``alpha*sqrt(n) = 2.1`` standard deviations
 out for ``n = 12``.  The classical ``alpha = 1e-3`` makes ``W0m`` about ``-1e6`` and is
-numerically fragile (ALGORITHMS.md).
+numerically fragile (docs/algorithms.md, "Scaled sigma points").
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """Shared machinery of the population optimizers: bounds, cost sanitising, ask/tell, results.
 
-Numpy only (DESIGN.md: ``optim`` depends on numpy alone).
+Numpy only (docs/architecture.md: ``optim`` depends on numpy alone).
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """Charged System Search (Kaveh & Talatahari 2010, Acta Mechanica 213:267-289).
 
 A faithful implementation of the original method, used as the baseline for the modified CSS.
-Equations as in /work/shared/ALGORITHMS.md; paper equation numbers in the comments.
+Equations in docs/algorithms.md ("Charged System Search"); paper equation numbers in comments.
 """
 
 from __future__ import annotations
@@ -71,7 +71,7 @@ class ChargedSystemSearch(PopulationOptimizer):
     3. Attraction ``p_ij = 1`` (i pulls j) if ``f_i < f_j``, or if
        ``(f_j - f_best) / (f_i - f_j) > rand`` (worse CPs pull sometimes). The paper prints
        the quotient with i and j the other way round, which for minimisation is negative
-       whenever i is worse than j and so never fires; the form in ALGORITHMS.md is used.
+       whenever i is worse than j and so never fires; the form in docs/algorithms.md is used.
     4. Force ``F_j = q_j sum_i [q_i r_ij / a^3 if r_ij < a else q_i / r_ij^2] p_ij (X_i - X_j)``
        with ``a = 0.1 * max_k(upper_k - lower_k)`` (eqs. 4, 6).
     5. Move ``X_j' = rand_1 k_a F_j / m_j + rand_2 k_v V_j + X_j`` with ``dt = 1``, mass

@@ -3,7 +3,7 @@ terminal sliding mode controller (NTSMC) of Feng, Yu & Man, *Automatica* 38 (200
 
 Tracking error ``e = q − q_d``, ``ė = q̇ − q̇_d``. All switching gains are accelerations
 (rad/s²): the switching part enters as ``M0 u_s``, so it compensates a lumped uncertainty
-``M0⁻¹ρ`` (ALGORITHMS.md).
+``M0⁻¹ρ`` (docs/algorithms.md, "NTSMC").
 """
 
 from __future__ import annotations

@@ -1,7 +1,8 @@
 """Robot descriptions: URDF assets and :class:`RobotSpec` (limits, home pose).
 
 ``load_robot("puma560")`` (default), ``load_robot("ur5")`` or ``load_robot("path/to/arm.urdf")``
-for any fixed-base arm whose actuated joints are revolute (or continuous); the number of joints
+for any fixed-base arm whose actuated joints are revolute (with limits; continuous joints are
+refused: the nominal model's configuration would not be the joint angle); the number of joints
 comes from the file.
 """
 
@@ -116,12 +117,17 @@ def _spec_from_urdf(path: Path, name: str) -> RobotSpec:
             raise ValueError(
                 f"URDF {str(path)!r}: joint {joint.get('name')!r} is {jtype}; only revolute arms"
             )
-        if jtype not in ("revolute", "continuous"):
+        if jtype == "continuous":  # Pinocchio: nq = 2 (cos, sin) != nv = 1
+            raise ValueError(
+                f"URDF {str(path)!r}: joint {joint.get('name')!r} is continuous; declare it "
+                "revolute with <limit lower=... upper=...> (e.g. ±2π rad)"
+            )
+        if jtype != "revolute":
             continue
         lim = joint.find("limit")
         lower = float(lim.get("lower", -2 * np.pi)) if lim is not None else -2 * np.pi
         upper = float(lim.get("upper", 2 * np.pi)) if lim is not None else 2 * np.pi
-        if jtype == "continuous" or lower >= upper:
+        if lower >= upper:
             lower, upper = -2 * np.pi, 2 * np.pi
         effort = float(lim.get("effort", 0.0)) if lim is not None else 0.0
         if effort <= 0.0:

@@ -4,9 +4,9 @@ An estimator wrapper sits on ``ntsmc_gym/ArmTracking-v0`` (possibly already wrap
 the measured part of each observation (``obs_layout["q"]`` and ``obs_layout["dq"]`` if
 present) and the torque actually applied over the last control period
 (``info[APPLIED_TORQUE_KEY]``, published by the env: action wrappers anywhere in the stack keep
-the estimate in sync), and returns ``[q_hat, dq_hat, q_ref, dq_ref, ddq_ref]`` (float32, ``5 n``) with its own
-``obs_layout``.  It is a ``gymnasium.Wrapper`` rather than an ``ObservationWrapper`` because
-the estimate needs the action.
+the estimate in sync), and returns ``[q_hat, dq_hat, q_ref, dq_ref, ddq_ref]`` (float32,
+``5 n``) with its own ``obs_layout`` and task spec.  It is a ``gymnasium.Wrapper`` rather
+than an ``ObservationWrapper`` because the estimate needs the applied torque from ``info``.
 """
 
 from __future__ import annotations

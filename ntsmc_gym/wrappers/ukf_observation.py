@@ -56,7 +56,6 @@ from ntsmc_gym.filters import (
     SageHusaNoiseEstimator,
     UnscentedKalmanFilter,
 )
-
 from ntsmc_gym.spec import task_spec
 
 from .base import EstimatorObservation

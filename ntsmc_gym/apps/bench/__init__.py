@@ -1,33 +1,42 @@
-"""Benchmarks: ``ntsmc-gym bench NAME`` / ``python -m ntsmc_gym.apps.bench NAME``.
+"""Benchmarks behind ``ntsmc-gym bench NAME [options]`` (``ntsmc-gym bench`` lists them).
 
-Each benchmark measures the thing and a baseline in the same run and prints figures and their
-ratio (JSON or Markdown). They are not tests: machines here are shared and noisy.
+Each benchmark measures its figure and a baseline in the same run (interleaved where timing
+is involved, so machine load hits both alike) and prints both and their ratio, ending with a
+``ratio: ...`` line (:func:`.report.summary`); ``--json`` prints the full results as JSON
+instead. They are not tests: the machines here are shared and noisy.
 """
 
 from __future__ import annotations
 
 import importlib
-import sys
+from collections.abc import Sequence
 
+__all__ = ["BENCHMARKS", "listing", "run"]
+
+#: name -> what it measures (module ``ntsmc_gym.apps.bench.<name>``, function ``main(argv)``)
 BENCHMARKS = {
-    "env": "raw PyBullet stepping vs the env's step (full scenario)",
-    "ukf": "this UKF vs filterpy 2.0.0 on the 12-state arm model",
-    "optim": "MCSS vs CSS vs differential evolution vs random search",
-    "policies": "predict() time per controller as a fraction of the control period",
+    "env": "the env's step (full scenario) against raw PyBullet stepping of the same robot",
+    "ukf": "this UKF against filterpy 2.0.0 on the 12-state arm model",
+    "optim": "MCSS against CSS, differential evolution and random search at equal budgets",
+    "policies": "predict() time per controller against one RNEA call; tracking table",
 }
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Run the benchmark named by ``argv[0]`` with the remaining arguments."""
-    argv = list(sys.argv[1:] if argv is None else argv)
-    if not argv or argv[0] in ("-h", "--help"):
-        print("usage: ntsmc-gym bench NAME [options]\n\nbenchmarks:")
-        for name, what in BENCHMARKS.items():
-            print(f"  {name:<9} {what}")
-        return 0 if argv else 2
-    name, rest = argv[0], argv[1:]
+def listing() -> str:
+    """The list printed by ``ntsmc-gym bench``."""
+    lines = ["usage: ntsmc-gym bench NAME [options]   (ntsmc-gym bench NAME --help)", "",
+             "benchmarks:"]
+    lines += [f"  {name:<9} {what}" for name, what in BENCHMARKS.items()]
+    return "\n".join(lines)
+
+
+def run(name: str, argv: Sequence[str] = ()) -> int:
+    """Run benchmark ``name`` with its own arguments; returns its exit code.
+
+    Raises:
+        ValueError: unknown benchmark name.
+    """
     if name not in BENCHMARKS:
-        print(f"unknown benchmark {name!r}; choose from {', '.join(BENCHMARKS)}", file=sys.stderr)
-        return 2
-    module = importlib.import_module(f"ntsmc_gym.apps.bench.{name}")
-    return int(module.main(rest) or 0)
+        raise ValueError(f"unknown benchmark {name!r}: expected one of {list(BENCHMARKS)}")
+    module = importlib.import_module(f"{__name__}.{name}")
+    return int(module.main(list(argv)) or 0)

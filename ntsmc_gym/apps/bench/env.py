@@ -1,23 +1,43 @@
 """Benchmark: the environment's ``step`` against raw PyBullet stepping of the same robot.
 
-Raw = per physics step: set joint torques + ``stepSimulation`` + ``getJointStates``, the least
-any PyBullet torque-controlled env must do. Env = ``ArmTrackingEnv.step`` with the ``full``
-scenario (noise, disturbances, friction, payload, end-effector force) at
-``control_freq == physics_freq``, so both count one physics step per call. Prints JSON with
-both rates and their ratio (goal: env >= 70% of raw).
+``ntsmc-gym bench env [--robot puma560] [--physics-freq 1000] [--steps 5000] [--repeats 3]
+[--json]``
+
+Raw (the baseline) = per physics step: set joint torques + ``stepSimulation`` +
+``getJointStates`` on the task's URDF, the least any PyBullet torque-controlled env must do.
+Env (the figure) = ``env.step`` of ``make_env(robot, "full")`` (noise, disturbances,
+friction, payload, end-effector force; the Gymnasium wrappers users step through) at
+``control_freq == physics_freq``, so both count one physics step per call; the ``nominal``
+scenario is measured too. The action holds the arm near home with the nominal gravity torque
+(task spec: ``nominal_model().gravity(home) / torque_limits``), so the loop times the env and
+nothing else. Best of ``repeats``, interleaved. Goal: env >= 70 % of raw.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import time
 
 import numpy as np
-import pybullet as pb
+
+from ntsmc_gym.apps.errors import user_errors
+
+from .report import emit, summary
+
+GOAL_RATIO = 0.7
+
+
+def _make(robot: str, scenario: str, physics_freq: int, steps: int):
+    from ntsmc_gym.rollout import make_env
+
+    return make_env(robot, scenario, "none", physics_freq=physics_freq,
+                    control_freq=physics_freq, episode_seconds=(steps + 1) / physics_freq)
 
 
 def _raw_rate(urdf_path: str, joint_names: tuple[str, ...], dt: float, steps: int) -> float:
+    """Physics steps per second of bare PyBullet torque control of ``urdf_path``."""
+    import pybullet as pb
+
     client = pb.connect(pb.DIRECT)
     try:
         pb.setGravity(0, 0, -9.81, physicsClientId=client)
@@ -43,20 +63,15 @@ def _raw_rate(urdf_path: str, joint_names: tuple[str, ...], dt: float, steps: in
 
 
 def _env_rate(robot: str, scenario: str, physics_freq: int, steps: int) -> float:
-    """Steps per second of ``env.step`` alone (resets are not timed)."""
-    import gymnasium as gym
+    """Steps per second of ``env.step`` alone (the reset is not timed)."""
+    from ntsmc_gym.spec import task_spec
 
-    import ntsmc_gym  # noqa: F401 - registers the id
-
-    env = gym.make("ntsmc_gym/ArmTracking-v0", robot=robot, scenario=scenario,
-                   physics_freq=physics_freq, control_freq=physics_freq,
-                   episode_seconds=steps / physics_freq + 1.0).unwrapped
+    env = _make(robot, scenario, physics_freq, steps)
     try:
+        spec = task_spec(env)
+        hold = spec.nominal_model().gravity(spec.home) / spec.torque_limits
+        action = np.clip(hold, -1.0, 1.0).astype(np.float32)
         env.reset(seed=0)
-        # Hold the arm near home with its nominal gravity torque (a constant action, so the
-        # loop times the environment and nothing else).
-        hold = env.nominal_model().gravity(env.robot.home) / env.robot.torque_limits
-        action = hold.astype(np.float32)
         elapsed = 0.0
         for _ in range(steps):
             start = time.perf_counter()
@@ -69,34 +84,56 @@ def _env_rate(robot: str, scenario: str, physics_freq: int, steps: int) -> float
         env.close()
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="ntsmc-gym bench env", description=__doc__)
-    parser.add_argument("--robot", default="puma560")
-    parser.add_argument("--physics-freq", type=int, default=1000)
-    parser.add_argument("--steps", type=int, default=5000)
-    parser.add_argument("--repeats", type=int, default=3, help="best of N, interleaved")
-    args = parser.parse_args(argv)
-    from ntsmc_gym.robots import load_robot
+def _robot_files(robot: str, physics_freq: int) -> tuple[str, tuple[str, ...]]:
+    """The task's URDF (spec) and the names of its actuated joints (the env's public
+    ``robot`` description), from one env built and closed."""
+    from ntsmc_gym.spec import task_spec
 
-    spec = load_robot(args.robot)
-    raw, env, nominal = [], [], []
-    for _ in range(args.repeats):  # interleave so that machine noise hits both alike
-        raw.append(_raw_rate(spec.urdf_path, spec.joint_names, 1.0 / args.physics_freq,
-                             args.steps))
-        env.append(_env_rate(args.robot, "full", args.physics_freq, args.steps))
+    env = _make(robot, "full", physics_freq, 1)
+    try:
+        spec = task_spec(env)
+        joints = tuple(env.get_wrapper_attr("robot").joint_names)
+        if len(joints) != spec.n_joints:  # pragma: no cover - guards the baseline's meaning
+            raise RuntimeError(f"{len(joints)} joint names for {spec.n_joints} joints")
+        return spec.urdf_path, joints
+    finally:
+        env.close()
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="ntsmc-gym bench env",
+                                     description=__doc__.split("\n\n")[0])
+    parser.add_argument("--robot", default="puma560", help="puma560 (default), ur5 or a URDF")
+    parser.add_argument("--physics-freq", type=int, default=1000, help="Hz (1000)")
+    parser.add_argument("--steps", type=int, default=5000, help="timed steps per repeat")
+    parser.add_argument("--repeats", type=int, default=3, help="best of N, interleaved")
+    parser.add_argument("--json", action="store_true", help="print the results as JSON")
+    args = parser.parse_args(argv)
+    if args.steps < 1 or args.repeats < 1 or args.physics_freq < 1:
+        parser.error("--steps, --repeats and --physics-freq must be >= 1")
+    urdf, joints = user_errors(_robot_files, args.robot, args.physics_freq)
+    raw, full, nominal = [], [], []
+    for _ in range(args.repeats):  # interleaved: machine noise hits all alike
+        raw.append(_raw_rate(urdf, joints, 1.0 / args.physics_freq, args.steps))
+        full.append(_env_rate(args.robot, "full", args.physics_freq, args.steps))
         nominal.append(_env_rate(args.robot, "nominal", args.physics_freq, args.steps))
+    r_raw, r_full, r_nom = max(raw), max(full), max(nominal)
     result = {
-        "benchmark": "env",
-        "robot": args.robot,
-        "physics_freq": args.physics_freq,
-        "control_freq": args.physics_freq,
-        "steps": args.steps,
-        "raw_pybullet_steps_per_s": round(max(raw), 1),
-        "env_full_steps_per_s": round(max(env), 1),
-        "ratio_env_over_raw": round(max(env) / max(raw), 3),
-        "env_nominal_steps_per_s": round(max(nominal), 1),
-        "ratio_env_nominal_over_raw": round(max(nominal) / max(raw), 3),
-        "goal_ratio": 0.7,
+        "benchmark": "env", "robot": args.robot, "physics_freq": args.physics_freq,
+        "control_freq": args.physics_freq, "steps": args.steps, "repeats": args.repeats,
+        "raw_pybullet_steps_per_s": round(r_raw, 1),
+        "env_full_steps_per_s": round(r_full, 1),
+        "ratio_env_over_raw": round(r_full / r_raw, 3),
+        "env_nominal_steps_per_s": round(r_nom, 1),
+        "ratio_env_nominal_over_raw": round(r_nom / r_raw, 3),
+        "goal_ratio": GOAL_RATIO,
     }
-    print(json.dumps(result, indent=2))
+    text = "\n".join([
+        f"env.step, nominal scenario = {r_nom:.1f} steps/s "
+        f"({r_nom / r_raw:.3f} of raw)",
+        summary(f"env.step, full scenario ({args.robot}, {args.physics_freq} Hz)", r_full,
+                "raw PyBullet torque step of the same URDF", r_raw, "steps/s",
+                "env / raw", r_full / r_raw, f"(goal >= {GOAL_RATIO})"),
+    ])
+    emit(result, text, args.json)
     return 0

@@ -1,6 +1,7 @@
 """Benchmark: MCSS vs CSS vs differential evolution vs random search at an equal budget.
 
-``ntsmc-gym bench optim [--budget 10000] [--seeds 10] [--dims 10 30] [--out table.md]``
+``ntsmc-gym bench optim [--budget 10000] [--seeds 10] [--dims 10 30] [--out table.md]
+[--json]``
 
 For each test function (sphere, Rosenbrock, Rastrigin, Ackley, Griewank) and dimension, every
 method gets the same number of cost evaluations and the same seeds; the table reports the
@@ -14,21 +15,25 @@ recombination 0.7, ``polish=False``, ``tol=0``), run twice: with scipy's default
 (``popsize=15``, i.e. 15 d members) and with a population matched to the swarms (``popsize =
 max(1, round(N / d))``); ``maxiter`` is set so that ``popsize * d * (maxiter + 1)`` does not
 exceed the budget (DE therefore gets at most the budget, never more).
+
+The closing lines give the figure (MCSS), each baseline and their ratio as geometric means
+over the cells (functions x dimensions) of the median final costs, over the cells where both
+medians are positive (a zero median cannot enter a geometric mean; the count is printed).
 """
 
 from __future__ import annotations
 
 import argparse
-import os
-import sys
-import tempfile
 import time
 from collections.abc import Callable
 
 import numpy as np
 
+from ntsmc_gym.apps.outputs import atomic_write_text, check_output_path
 from ntsmc_gym.optim import minimize
 from ntsmc_gym.optim.functions import TEST_FUNCTIONS
+
+from .report import emit, fmt, summary
 
 METHOD_LABELS = {
     "mcss": "MCSS",
@@ -158,23 +163,43 @@ def run_benchmark(
     return "\n".join(lines + summary) + "\n", raw
 
 
-def write_atomic(path: str, text: str) -> None:
-    """Write ``text`` to ``path`` via a temporary file in the same directory + ``os.replace``."""
-    directory = os.path.dirname(os.path.abspath(path))
-    os.makedirs(directory, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=directory, prefix=".tmp_", suffix=".md")
-    try:
-        with os.fdopen(fd, "w") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+def geometric_ratios(raw: dict, methods: list[str]) -> dict[str, dict[str, float]]:
+    """Per baseline: geometric means over cells of the MCSS and baseline medians, their ratio,
+    the cells used (both medians > 0) and the cells where the MCSS median is lower."""
+    out = {}
+    for m in (m for m in ("css", "de", "de_n", "random") if m in methods and "mcss" in methods):
+        pairs = [(float(np.median(c["mcss"])), float(np.median(c[m]))) for c in raw.values()]
+        used = [(a, b) for a, b in pairs if a > 0 and b > 0]
+        if used:
+            ga = float(np.exp(np.mean(np.log([a for a, _ in used]))))
+            gb = float(np.exp(np.mean(np.log([b for _, b in used]))))
+        else:
+            ga = gb = float("nan")
+        out[m] = {"mcss": ga, "baseline": gb, "ratio": ga / gb if used else float("nan"),
+                  "cells_used": len(used), "cells": len(pairs),
+                  "mcss_better": sum(a < b for a, b in pairs)}
+    return out
+
+
+def closing(ratios: dict[str, dict[str, float]]) -> str:
+    """The figure / baseline / ratio lines (first baseline), and one ratio line per other."""
+    if not ratios:
+        return "ratio: none (--methods needs mcss and at least one other method)"
+    (first, r), *rest = ratios.items()
+    lines = [summary("MCSS median final cost, geometric mean over cells", r["mcss"],
+                     f"{METHOD_LABELS[first]}, same budgets and seeds", r["baseline"], "",
+                     f"MCSS / {METHOD_LABELS[first]}", r["ratio"],
+                     f"({r['cells_used']}/{r['cells']} cells; MCSS median lower on "
+                     f"{r['mcss_better']}/{r['cells']})")]
+    for m, r in rest:
+        lines.append(f"ratio:    MCSS / {METHOD_LABELS[m]} = {fmt(r['ratio'])}  "
+                     f"({r['cells_used']}/{r['cells']} cells; MCSS median lower on "
+                     f"{r['mcss_better']}/{r['cells']})")
+    return "\n".join(lines)
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of ``ntsmc-gym bench optim``; prints the Markdown table."""
+    """Entry point of ``ntsmc-gym bench optim``; prints the Markdown table and the ratios."""
     parser = argparse.ArgumentParser(
         prog="ntsmc-gym bench optim", description=__doc__.split("\n")[0]
     )
@@ -189,12 +214,27 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--n-agents", type=int, default=20)
     parser.add_argument("--out", default=None, help="also write the table to this file")
+    parser.add_argument("--json", action="store_true", help="print the results as JSON")
     args = parser.parse_args(argv)
-    if args.budget < args.n_agents:
-        parser.error(f"--budget {args.budget} must be >= --n-agents {args.n_agents}")
+    if args.n_agents < 1 or args.budget < args.n_agents:
+        parser.error(f"--n-agents must be >= 1 and --budget ({args.budget}) >= --n-agents "
+                     f"({args.n_agents})")
     if args.seeds < 1:
         parser.error(f"--seeds {args.seeds} must be >= 1")
-    table, _ = run_benchmark(
+    if any(d < 1 for d in args.dims):
+        parser.error("--dims must be >= 1")
+    pops = {"de": lambda d: 15, "de_n": lambda d: max(1, round(args.n_agents / d))}
+    need = max((2 * pops[m](d) * d for m in args.methods if m in pops for d in args.dims),
+               default=0)
+    if args.budget < need:
+        parser.error(f"--budget {args.budget} is too small for DE at --dims {args.dims} "
+                     f"(>= {need}); raise it or leave DE out of --methods")
+    if args.out:
+        try:
+            check_output_path(args.out, kind="file")
+        except ValueError as exc:
+            parser.error(str(exc))
+    table, raw = run_benchmark(
         args.functions,
         args.dims,
         args.budget,
@@ -202,11 +242,15 @@ def main(argv: list[str] | None = None) -> int:
         args.n_agents,
         args.methods,
     )
-    print(table, end="")
+    ratios = geometric_ratios(raw, args.methods)
     if args.out:
-        write_atomic(args.out, table)
+        atomic_write_text(args.out, table)
+    result = {
+        "benchmark": "optim", "budget": args.budget, "seeds": args.seeds, "dims": args.dims,
+        "n_agents": args.n_agents, "methods": args.methods,
+        "final_costs": {f"{name}/{d}": {m: v.tolist() for m, v in cell.items()}
+                        for (name, d), cell in raw.items()},
+        "geometric_ratios": ratios,
+    }
+    emit(result, table + "\n" + closing(ratios), args.json)
     return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -1,37 +1,45 @@
 """Benchmark: time per predict+update of this UKF vs filterpy 2.0.0 on the 12-state arm model.
 
-``ntsmc-gym bench ukf [--steps 100] [--repeats 15] [--robot puma560]``
+``ntsmc-gym bench ukf [--steps 100] [--repeats 15] [--robot puma560] [--json]``
 
 Both filters run the same problem: state ``x = [q, dq]`` of the arm, process model the
 nominal model's ``step(q, dq, tau, control_dt)`` (filterpy calls it once per sigma point,
 ours once on the whole ``(25, 12)`` batch), measurement ``z = q``, the same Q, R, x0, P0,
 sigma-point parameters and measurement sequence (a simulated trajectory with 2 mrad noise).
+The model, torque limits, home pose and control period are the task's (``task_spec`` of
+``make_env(robot, "nominal")`` at the given rates), the covariances ``arm_covariances``'.
 Reported: best-of-``repeats`` mean time per step for each (repeats interleaved, so a busy
 machine slows all alike), their ratio, the cost of the process model alone (batched vs per
 point, also best-of) and what is left (filter overhead), and the largest difference between
 the two filters' estimates (same equations: it must be at round-off level).
-Prints JSON; exits 1 if filterpy is missing.
+filterpy missing is a user error (exit 2, with the install command).
 """
 
 from __future__ import annotations
 
 import argparse
-import json
-import sys
 import time
 
 import numpy as np
 
+from ntsmc_gym.apps.errors import UserError, user_errors
+
+from .report import emit, summary
+
 
 def _problem(robot: str, steps: int, seed: int, physics_freq: int, control_freq: int):
-    # the nominal model and robot spec only: no PyBullet (keeps stdout clean JSON)
-    from ntsmc_gym.dynamics import NominalModel
-    from ntsmc_gym.robots import load_robot
+    from ntsmc_gym.rollout import make_env
+    from ntsmc_gym.spec import task_spec
     from ntsmc_gym.wrappers.ukf_observation import arm_covariances
 
-    spec = load_robot(robot)
-    model = NominalModel(spec.urdf_path, integration_dt=1.0 / physics_freq)
-    dt = 1.0 / control_freq
+    env = make_env(robot, "nominal", "none", physics_freq=physics_freq,
+                   control_freq=control_freq)
+    try:
+        spec = task_spec(env)
+    finally:
+        env.close()
+    model = spec.nominal_model()
+    dt = float(spec.control_dt)
     n = model.n
     Q, R = arm_covariances(model, spec.torque_limits, spec.home, dt)
     rng = np.random.default_rng(seed)
@@ -110,19 +118,20 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--alpha", type=float, default=0.6, help="sigma-point alpha (both)")
     parser.add_argument("--physics-freq", type=int, default=1000, help="nominal substep rate, Hz")
     parser.add_argument("--control-freq", type=int, default=500, help="filter rate, Hz")
+    parser.add_argument("--json", action="store_true", help="print the results as JSON")
     args = parser.parse_args(argv)
     if args.steps < 1 or args.repeats < 1:
         parser.error("--steps and --repeats must be >= 1")
+    if args.physics_freq < 1 or args.control_freq < 1:
+        parser.error("--physics-freq and --control-freq must be >= 1")
     try:
         import filterpy  # noqa: F401
         from filterpy.kalman import UnscentedKalmanFilter  # noqa: F401
     except ImportError:
-        print("bench ukf needs filterpy==2.0.0 as the baseline: pip install 'filterpy==2.0.0' "
-              "(or the package's [test] extra)", file=sys.stderr)
-        return 1
-    if args.physics_freq < 1 or args.control_freq < 1:
-        parser.error("--physics-freq and --control-freq must be >= 1")
-    prob = _problem(args.robot, args.steps, 0, args.physics_freq, args.control_freq)
+        raise UserError("bench ukf needs filterpy==2.0.0 as the baseline: pip install "
+                        "'filterpy==2.0.0' (or the package's [test] extra)") from None
+    prob = user_errors(_problem, args.robot, args.steps, 0, args.physics_freq,
+                       args.control_freq)
     model, dt, n, Q, R, x0, P0, taus, zs = prob
     ours, theirs, batched, loop = [], [], [], []
     for _ in range(args.repeats):  # interleaved, best of: load changes hit all alike
@@ -154,9 +163,15 @@ def main(argv: list[str] | None = None) -> int:
         "filterpy_overhead_us": round((t_fp - m_loop) * 1e6, 1),
         "max_abs_estimate_difference": float(np.max(np.abs(x_ours - x_fp))),
     }
-    print(json.dumps(out, indent=2))
+    text = "\n".join([
+        f"process model alone: batched {m_batched * 1e6:.1f} µs, per-point loop "
+        f"{m_loop * 1e6:.1f} µs ({m_loop / m_batched:.2f}x)",
+        f"largest difference between the two estimates: {out['max_abs_estimate_difference']:.3g}",
+        summary(f"this UKF, predict + update ({2 * n} states, {4 * n + 1} sigma points)",
+                t_ours * 1e6, "filterpy 2.0.0, same problem", t_fp * 1e6, "µs per step",
+                "filterpy / ours (speed-up)", t_fp / t_ours),
+    ])
+    emit(out, text, args.json)
     return 0
 
 
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -1,13 +1,15 @@
-"""Evaluation: metric definitions, the episode runner, reports and plots.
+"""Evaluation: metric definitions, evaluation episodes, results files, reports and plots.
 
-* :mod:`~ntsmc_gym.apps.evaluation.metrics` - the metric functions (one definition, used everywhere);
-* :mod:`~ntsmc_gym.apps.evaluation.runner` - :func:`run_episode`, :class:`EpisodeTask`,
-  :func:`run_tasks` (serial or process pool);
-* :mod:`~ntsmc_gym.apps.evaluation.predictors` - policy names / SB3 checkpoints -> ``predict``;
-* :mod:`~ntsmc_gym.apps.evaluation.report` - CSV/JSON/Markdown, ``evaluate`` and ``compare``;
-* :mod:`~ntsmc_gym.apps.evaluation.plots` - PNG plots (matplotlib Agg) and GIFs (PIL).
+* :mod:`.metrics` - the metric functions (one definition, used everywhere);
+* :mod:`.episodes` - :class:`EpisodeTask` -> metrics of one rollout; :func:`run_tasks`;
+* :mod:`.predictors` - policy names / SB3 checkpoints -> ``predict``;
+* :mod:`.summary`, :mod:`.findings`, :mod:`.report` - tables, generated sentences, Markdown;
+* :mod:`.files` - CSV and JSON; :mod:`.plots` - PNG plots and GIFs;
+* :mod:`.runs` - the ``evaluate`` and ``compare`` jobs (whole output sets, atomically).
 """
 
+from .episodes import EpisodeTask, EvalSettings, episode_metrics, make_env, run_task, run_tasks
+from .files import CSV_COLUMNS, write_csv, write_json
 from .metrics import (
     SETTLING_DELTA,
     chattering,
@@ -18,23 +20,12 @@ from .metrics import (
     settling_time,
 )
 from .predictors import SB3Predictor, check_checkpoint, make_predictor, validate_policy_name
-from .report import CSV_COLUMNS, compare_command, evaluate_command, write_csv, write_json
-from .runner import (
-    EpisodeTask,
-    EpisodeTrace,
-    EvalSettings,
-    episode_metrics,
-    make_env,
-    run_episode,
-    run_task,
-    run_tasks,
-)
+from .runs import compare_command, evaluate_command
 
 __all__ = [
     "CSV_COLUMNS",
     "SETTLING_DELTA",
     "EpisodeTask",
-    "EpisodeTrace",
     "EvalSettings",
     "SB3Predictor",
     "chattering",
@@ -48,7 +39,6 @@ __all__ = [
     "max_abs_error",
     "rmse",
     "rmse_per_joint",
-    "run_episode",
     "run_task",
     "run_tasks",
     "settling_time",

@@ -1,4 +1,4 @@
-"""One set of metric definitions (ALGORITHMS.md, "Metrics"), used by every command.
+"""One set of metric definitions (docs/algorithms.md, "Metrics"), used by every command.
 
 Arrays: ``e`` tracking error ``q - q_ref`` of shape (T, n) in rad, sampled every ``dt`` s;
 ``tau`` applied joint torques of shape (K, n) in N·m, one row per control period ``dt``.

@@ -18,7 +18,9 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from .runner import EpisodeTrace, summarize  # noqa: E402
+from ntsmc_gym.rollout import EpisodeTrace  # noqa: E402
+
+from .episodes import summarize  # noqa: E402
 
 __all__ = ["plot_comparison", "plot_error", "plot_estimation", "plot_torques", "plot_tracking",
            "save_gif"]

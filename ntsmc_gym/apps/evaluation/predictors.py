@@ -3,18 +3,19 @@
 * controller names (``ntsmc_gym.policies.available_policies()``: pd, ctc, smc, ntsmc,
   ntsmc-sat, nn-ntsmc) -> ``make_policy(name, env)``;
 * ``ppo``, ``sac``, ``td3`` -> the committed checkpoint ``ntsmc_gym/baselines/<algo>/model.zip``;
-* a path to an SB3 ``.zip`` -> that model, with the VecNormalize statistics stored next to it
-  (``X.zip`` -> ``X_vecnormalize.pkl``, else ``vecnormalize.pkl`` in the same directory)
-  applied to every observation before ``model.predict``.
+* a path to an SB3 ``.zip`` -> that model, with the observation statistics stored next to it
+  (``X.zip`` -> ``X_obs_stats.json``) applied to every observation before ``model.predict``.
+
+Loading never executes code from the files: the statistics are JSON, and the model is read
+with :func:`ntsmc_gym.apps.training.checkpoints.load_model`, which refuses any pickled entry
+it does not rebuild from plain fields itself.
 """
 
 from __future__ import annotations
 
 import json
 import os
-import pickle
 import zipfile
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -50,9 +51,9 @@ def baseline_checkpoint(algo: str) -> Path:
 
 
 def _stats_candidates(path: Path) -> list[Path]:
-    from ntsmc_gym.apps.training import vecnormalize_path
+    from ntsmc_gym.apps.training.paths import obs_stats_path
 
-    return [vecnormalize_path(path), path.with_name("vecnormalize.pkl")]
+    return [obs_stats_path(path)]
 
 
 def detect_algo(path: str | os.PathLike) -> str:
@@ -96,35 +97,9 @@ def check_checkpoint(path: str | os.PathLike) -> tuple[Path, Path, str]:
                          f"(entries: {sorted(names)})")
     stats = next((c for c in _stats_candidates(p) if c.is_file()), None)
     if stats is None:
-        raise ValueError(f"checkpoint {str(p)!r} has no VecNormalize statistics: expected "
+        raise ValueError(f"checkpoint {str(p)!r} has no observation statistics: expected "
                          f"{' or '.join(repr(str(c)) for c in _stats_candidates(p))}")
     return p, stats, detect_algo(p)
-
-
-@dataclass
-class _ObsNorm:
-    mean: np.ndarray
-    var: np.ndarray
-    clip: float
-    eps: float
-
-    def __call__(self, obs: np.ndarray) -> np.ndarray:
-        z = (np.asarray(obs, dtype=np.float64) - self.mean) / np.sqrt(self.var + self.eps)
-        return np.clip(z, -self.clip, self.clip).astype(np.float32)
-
-
-def _load_obs_norm(stats: Path) -> _ObsNorm | None:
-    try:
-        with open(stats, "rb") as fh:
-            vn = pickle.load(fh)
-        if not getattr(vn, "norm_obs", True):
-            return None
-        rms = vn.obs_rms
-        return _ObsNorm(np.asarray(rms.mean, dtype=np.float64),
-                        np.asarray(rms.var, dtype=np.float64),
-                        float(vn.clip_obs), float(vn.epsilon))
-    except Exception as exc:  # noqa: BLE001 - any unpickling failure is a corrupt file
-        raise ValueError(f"VecNormalize statistics {str(stats)!r} are corrupt ({exc})") from None
 
 
 class SB3Predictor:
@@ -138,28 +113,26 @@ class SB3Predictor:
     sliding_variable = None
 
     def __init__(self, path: str | os.PathLike, obs_dim: int | None = None) -> None:
-        from ntsmc_gym.apps.training import algo_class
+        from ntsmc_gym.apps.training.checkpoints import load_model
+        from ntsmc_gym.apps.training.obs_stats import load_obs_stats
 
         self.path, self.stats_path, self.algo = check_checkpoint(path)
-        self._norm = _load_obs_norm(self.stats_path)
-        try:
-            self.model = algo_class(self.algo).load(str(self.path), device="cpu")
-        except Exception as exc:  # noqa: BLE001 - corrupt archive content
-            raise ValueError(f"could not load {self.algo} checkpoint {str(self.path)!r} "
-                             f"({type(exc).__name__}: {exc})") from None
+        stats = load_obs_stats(self.stats_path)
+        self._norm = stats if stats.norm_obs else None
+        self.model = load_model(self.path, self.algo)
         expected = self.model.observation_space.shape
         if obs_dim is not None and expected != (obs_dim,):
             raise ValueError(f"checkpoint {str(self.path)!r} expects observations of shape "
                              f"{expected}, the env gives ({obs_dim},): use the observer it "
                              "was trained with (adaptive by default)")
-        if self._norm is not None and self._norm.mean.shape != expected:
+        if self._norm is not None and (self._norm.obs_dim,) != expected:
             raise ValueError(f"VecNormalize statistics {str(self.stats_path)!r} have shape "
-                             f"{self._norm.mean.shape}, the model expects {expected}")
+                             f"({self._norm.obs_dim},), the model expects {expected}")
 
     def predict(self, observation: np.ndarray, state: Any = None,
                 episode_start: np.ndarray | None = None,
                 deterministic: bool = True) -> tuple[np.ndarray, Any]:
-        obs = observation if self._norm is None else self._norm(observation)
+        obs = observation if self._norm is None else self._norm.normalize(observation)
         return self.model.predict(obs, state=state, episode_start=episode_start,
                                   deterministic=deterministic)
 

@@ -1,10 +1,99 @@
-"""Training of the Stable-Baselines3 baselines."""
+"""Training of the Stable-Baselines3 baselines (PPO, SAC, TD3) on ``ntsmc_gym/ArmTracking-v0``.
 
-from .sb3 import *  # noqa: F403
-from .sb3 import (  # noqa: F401
-    _EnvThunk,
-    algo_class,
-    export_baseline,
-    replay_buffer_path,
-    vecnormalize_path,
+* :mod:`.config` - :class:`TrainConfig`, :data:`HYPERPARAMS`, :func:`algo_class`;
+* :mod:`.paths` - file names of a run and of the files beside each model;
+* :mod:`.envs` - the picklable env thunk (``make_env``) and the run's VecEnv;
+* :mod:`.obs_stats` - normalization statistics as JSON (:func:`save_obs_stats`,
+  :func:`load_obs_stats`);
+* :mod:`.checkpoints` - saving models with their statistics; :func:`load_model` loads an SB3
+  ``.zip`` without unpickling;
+* :mod:`.evaluation`, :mod:`.callbacks` - periodic evaluation through ``rollout``, best model,
+  checkpoints, progress;
+* :mod:`.train` - :func:`train`; :mod:`.export` - :func:`export_baseline`,
+  :func:`baselines_table`.
+
+Importing this package does not import torch or SB3 (only :func:`train` and the loaders do).
+"""
+
+from .checkpoints import (
+    load_model,
+    load_replay_buffer,
+    model_stats,
+    read_model_data,
+    save_model,
+    save_replay_buffer,
 )
+from .config import (
+    ALGOS,
+    EVAL_SEED_OFFSET,
+    HYPERPARAMS,
+    TrainConfig,
+    algo_class,
+    policy_kwargs,
+    train_command_line,
+)
+from .envs import EnvThunk, make_env_fn, make_vec_env
+from .evaluation import EvalHistory, EvalResult, NormalizedPredictor, evaluate_predictor
+from .export import (
+    WHICH,
+    PreparedExport,
+    baselines_table,
+    export_baseline,
+    prepare_export,
+    write_export,
+)
+from .obs_stats import ObsStats, load_obs_stats, save_obs_stats
+from .paths import (
+    BEST_MODEL,
+    EVALUATIONS,
+    FINAL_MODEL,
+    TRAIN_CONFIG,
+    checkpoint_path,
+    obs_stats_path,
+    portable_path,
+    replay_buffer_path,
+)
+from .train import TrainResult, check_inputs, train
+
+__all__ = [
+    "ALGOS",
+    "BEST_MODEL",
+    "EVALUATIONS",
+    "EVAL_SEED_OFFSET",
+    "FINAL_MODEL",
+    "HYPERPARAMS",
+    "TRAIN_CONFIG",
+    "WHICH",
+    "EnvThunk",
+    "EvalHistory",
+    "EvalResult",
+    "NormalizedPredictor",
+    "PreparedExport",
+    "ObsStats",
+    "TrainConfig",
+    "TrainResult",
+    "algo_class",
+    "baselines_table",
+    "check_inputs",
+    "checkpoint_path",
+    "evaluate_predictor",
+    "export_baseline",
+    "load_model",
+    "load_obs_stats",
+    "load_replay_buffer",
+    "make_env_fn",
+    "make_vec_env",
+    "model_stats",
+    "obs_stats_path",
+    "policy_kwargs",
+    "prepare_export",
+    "portable_path",
+    "read_model_data",
+    "replay_buffer_path",
+    "save_model",
+    "save_obs_stats",
+    "save_replay_buffer",
+    "train",
+    "train_command_line",
+    "write_export",
+]

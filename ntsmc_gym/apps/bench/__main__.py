@@ -1,5 +1,0 @@
-import sys
-
-from ntsmc_gym.apps.bench import main
-
-sys.exit(main())

@@ -1,0 +1,68 @@
+"""Argument types and options shared by several subcommands."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import shlex
+from collections.abc import Sequence
+
+__all__ = ["add_env_arguments", "command_line", "csv_list", "nonnegative_int", "positive_float",
+           "positive_int"]
+
+
+def csv_list(text: str) -> list[str]:
+    """``"a,b"`` -> ``["a", "b"]``; an empty list is an error."""
+    items = [s.strip() for s in text.split(",") if s.strip()]
+    if not items:
+        raise argparse.ArgumentTypeError(f"expected a comma-separated list, got {text!r}")
+    return items
+
+
+def positive_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if v <= 0:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
+    return v
+
+
+def nonnegative_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}")
+    return v
+
+
+def positive_float(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}") from None
+    if not (v > 0 and math.isfinite(v)):
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
+    return v
+
+
+def add_env_arguments(p: argparse.ArgumentParser) -> None:
+    """``--robot --episode-seconds --seed --workers --delta`` (evaluate, compare)."""
+    p.add_argument("--robot", default="puma560", help="puma560 (default), ur5 or a URDF path")
+    p.add_argument("--episode-seconds", type=positive_float, default=None,
+                   help="episode length, s (default: the scenario's, 4 s)")
+    p.add_argument("--seed", type=nonnegative_int, default=0,
+                   help="first episode seed, >= 0 (0)")
+    p.add_argument("--workers", type=positive_int, default=None,
+                   help="parallel processes (1; 2 with compare --quick); results do not "
+                        "depend on it")
+    p.add_argument("--delta", type=positive_float, default=None,
+                   help="settling band, rad (0.01)")
+
+
+def command_line(argv: Sequence[str]) -> str:
+    """The command as a user would type it (recorded in reports)."""
+    return "ntsmc-gym " + " ".join(shlex.quote(a) for a in argv)

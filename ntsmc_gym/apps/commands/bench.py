@@ -1,0 +1,29 @@
+"""``ntsmc-gym bench``: list the benchmarks; ``ntsmc-gym bench NAME [args]`` runs one."""
+
+from __future__ import annotations
+
+import argparse
+
+from ntsmc_gym.apps.errors import UserError
+
+NAME = "bench"
+HELP = "list the benchmarks, or run one: ntsmc-gym bench NAME [its options]"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("name", nargs="?", default=None, metavar="NAME",
+                   help="benchmark to run (omit to list them)")
+    p.add_argument("bench_args", nargs=argparse.REMAINDER, metavar="...",
+                   help="the benchmark's own options (ntsmc-gym bench NAME --help)")
+
+
+def run(args: argparse.Namespace) -> int:
+    from ntsmc_gym.apps import bench
+
+    if args.name is None:
+        print(bench.listing())
+        return 0
+    if args.name not in bench.BENCHMARKS:
+        raise UserError(f"unknown benchmark {args.name!r}: expected one of "
+                        f"{list(bench.BENCHMARKS)} (ntsmc-gym bench lists them)")
+    return bench.run(args.name, args.bench_args)

@@ -1,0 +1,43 @@
+"""``ntsmc-gym evaluate``: one policy over seeds on one scenario, with a report."""
+
+from __future__ import annotations
+
+import argparse
+
+from ntsmc_gym.apps.errors import user_errors
+
+from ._common import add_env_arguments, command_line, positive_int
+
+NAME = "evaluate"
+HELP = "run one policy over seeds on one scenario (table, report, plots)"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--policy", required=True,
+                   help="pd, ctc, smc, ntsmc, ntsmc-sat, nn-ntsmc, ppo, sac, td3 or an SB3 .zip")
+    p.add_argument("--observer", default="adaptive",
+                   help="none, fd, fixed, adaptive (default), oracle or a tuned .json")
+    p.add_argument("--scenario", default="full",
+                   help="nominal, noise, disturbance, mismatch, full (default)")
+    p.add_argument("--episodes", type=positive_int, default=10)
+    p.add_argument("--out", default="results/evaluate",
+                   help="output directory (results/evaluate), replaced whole")
+    p.add_argument("--render", action="store_true",
+                   help="also write a GIF of the first episode (render_mode='rgb_array')")
+    add_env_arguments(p)
+
+
+def run(args: argparse.Namespace) -> int:
+    from ntsmc_gym.apps.evaluation import EvalSettings, evaluate_command
+    from ntsmc_gym.apps.evaluation.runs import check_inputs
+    from ntsmc_gym.apps.outputs import OutputSet
+
+    settings = user_errors(EvalSettings, robot=args.robot, observer=args.observer,
+                           episode_seconds=args.episode_seconds,
+                           **({"delta": args.delta} if args.delta else {}))
+    output = user_errors(OutputSet, args.out)  # the path is checked before any work
+    user_errors(check_inputs, [args.policy], [args.scenario], args.seed, settings)
+    evaluate_command(policy=args.policy, scenario=args.scenario, episodes=args.episodes,
+                     seed=args.seed, out=output, settings=settings, workers=args.workers or 1,
+                     render=args.render, command=command_line(args.argv), check=False)
+    return 0

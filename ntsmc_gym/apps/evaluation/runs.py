@@ -1,0 +1,214 @@
+"""The two evaluation jobs behind ``ntsmc-gym evaluate`` and ``ntsmc-gym compare``.
+
+Both run their episodes through :func:`~ntsmc_gym.apps.evaluation.episodes.run_tasks` and
+write their whole output set (CSV, JSON, report, plots) into a staging directory that
+replaces ``out`` only when everything is written (:class:`ntsmc_gym.apps.outputs.OutputSet`).
+The output path is checked before the first episode runs.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from ntsmc_gym.apps.outputs import OutputSet, atomic_write_text
+from ntsmc_gym.rollout import EpisodeTrace, rollout
+from ntsmc_gym.spec import task_spec
+
+from .episodes import EpisodeTask, EvalSettings, make_env, run_tasks
+from .files import write_csv, write_json
+from .predictors import describe_policy, make_predictor, validate_policy_name
+from .report import markdown_report
+from .summary import METRICS, format_table, summary_table
+
+__all__ = ["compare_command", "evaluate_command", "render_first_episode"]
+
+
+def _progress(label: str):
+    from tqdm import tqdm
+
+    bar: dict[str, Any] = {}
+
+    def cb(done: int, total: int) -> None:
+        if "b" not in bar:
+            bar["b"] = tqdm(total=total, desc=label, unit="episode", file=sys.stderr,
+                            mininterval=0.5 if sys.stderr.isatty() else 30.0)
+        bar["b"].update(done - bar["b"].n)
+        if done >= total:
+            bar["b"].close()
+
+    return cb
+
+
+def _plots_for(traces: Mapping[str, EpisodeTrace], out: Path, prefix: str,
+               delta: float, title: str) -> list[str]:
+    from . import plots
+
+    names = []
+    for kind, fn in (("tracking", plots.plot_tracking), ("error", plots.plot_error),
+                     ("torques", plots.plot_torques), ("estimation", plots.plot_estimation)):
+        path = out / f"{prefix}{kind}.png"
+        kwargs = {"delta": delta} if kind == "error" else {}
+        fn(traces, path, title=f"{title}: {kind}", **kwargs)
+        names.append(path.name)
+    return names
+
+
+def render_first_episode(policy: str, scenario: str, seed: int, settings: EvalSettings,
+                         path: Path, fps: float = 25.0) -> Path:
+    """Re-run one episode with ``render_mode="rgb_array"`` and write a GIF at about ``fps``."""
+    from .plots import save_gif
+
+    env = make_env(scenario, settings, render_mode="rgb_array")
+    try:
+        dt = task_spec(env).control_dt
+        every = max(1, int(round(1.0 / (dt * fps))))
+        tr = rollout(env, make_predictor(policy, env), seed, policy=policy, scenario=scenario,
+                     frame_every=every)
+        return save_gif(tr.frames, path, fps=1.0 / (every * dt))
+    finally:
+        env.close()
+
+
+def check_inputs(policies: Sequence[str], scenarios: Sequence[str], seed: int,
+                 settings: EvalSettings) -> None:
+    """Validate names, seed and options before any episode runs (``ValueError`` naming the
+    bad value): every scenario builds an env with the settings' robot, observer and options,
+    and every policy resolves on it."""
+    from ntsmc_gym.envs.scenarios import SCENARIOS
+
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
+    bad = [s for s in scenarios if s not in SCENARIOS]
+    if bad:
+        raise ValueError(f"unknown scenario(s) {bad}: expected names from {list(SCENARIOS)}")
+    if len(set(policies)) != len(policies):
+        raise ValueError(f"duplicate policy names in {list(policies)}")
+    for p in policies:
+        validate_policy_name(p)
+    for i, sc in enumerate(dict.fromkeys(scenarios)):
+        env = make_env(sc, settings)
+        try:
+            if i == 0:  # the observation is the same in every scenario
+                for p in policies:
+                    make_predictor(p, env)
+        finally:
+            env.close()
+
+
+def _settings_dict(settings: EvalSettings) -> dict[str, Any]:
+    return {"robot": settings.robot, "observer": settings.observer,
+            "episode_seconds": settings.episode_seconds, "delta": settings.delta,
+            "env_options": dict(settings.env_options)}
+
+
+def _print_rows(rows: Sequence[Mapping[str, Any]]) -> None:
+    head = ["seed"] + [f"{h} ({u})" for h, u, _ in METRICS.values()] + ["ended early"]
+    body = [[str(r["seed"])]
+            + [METRICS[k][2].format(r[k]) if math.isfinite(r[k]) else "n/a" for k in METRICS]
+            + ["yes" if r["terminated"] else "no"] for r in rows]
+    widths = [max(len(h), *(len(b[i]) for b in body)) for i, h in enumerate(head)]
+    print("  ".join(h.ljust(w) for h, w in zip(head, widths, strict=True)))
+    for b in body:
+        print("  ".join(v.ljust(w) for v, w in zip(b, widths, strict=True)))
+
+
+def evaluate_command(policy: str, scenario: str, episodes: int, seed: int,
+                     out: str | Path | OutputSet, settings: EvalSettings, workers: int = 1,
+                     render: bool = False,
+                     command: str = "", quiet: bool = False, check: bool = True
+                     ) -> list[dict[str, Any]]:
+    """Evaluate one policy on one scenario over seeds ``seed .. seed+episodes-1``; writes the
+    output set ``out`` (a directory or an :class:`OutputSet`): ``report.md``,
+    ``results.csv``, ``results.json``, the plots (and ``episode.gif`` with ``render``).
+    ``check=False`` skips :func:`check_inputs` (the caller ran it)."""
+    if check:
+        check_inputs([policy], [scenario], seed, settings)
+    output = out if isinstance(out, OutputSet) else OutputSet(out)  # checks the path first
+    label = describe_policy(policy)
+    seeds = list(range(seed, seed + episodes))
+    tasks = [EpisodeTask(policy, scenario, s, settings, keep_trace=(i == 0), label=label)
+             for i, s in enumerate(seeds)]
+    t0 = time.perf_counter()
+    res = run_tasks(tasks, workers, progress=None if quiet else _progress(f"evaluate {label}"))
+    rows = [m for m, _ in res]
+    summary = summary_table(rows, [label], [scenario])
+    with output as staging:
+        write_csv(rows, staging / "results.csv")
+        images = {scenario: _plots_for({label: res[0][1]}, staging, "", settings.delta,
+                                       f"{label} on {scenario}")}
+        from .plots import plot_joint_rmse
+
+        plot_joint_rmse(rows, staging / "joint_rmse.png")
+        images[scenario].append("joint_rmse.png")
+        if render:
+            render_first_episode(policy, scenario, seeds[0], settings, staging / "episode.gif")
+            images[scenario].append("episode.gif")
+        wall = time.perf_counter() - t0
+        report = markdown_report(rows, [label], [scenario], settings, seeds, command, wall,
+                                 images, workers)
+        atomic_write_text(staging / "report.md", report + "\n")
+        write_json({"command": command, "policy": policy, "scenario": scenario, "seeds": seeds,
+                    "settings": _settings_dict(settings), "wall_time_s": wall, "rows": rows,
+                    "summary": summary[scenario][label],
+                    "files": ["report.md", "results.csv", *images[scenario]]},
+                   staging / "results.json")
+    if not quiet:
+        print(f"{label} on {scenario} (observer {settings.observer}, seeds {seeds[0]}.."
+              f"{seeds[-1]}):")
+        _print_rows(rows)
+        print()
+        print(format_table(summary[scenario], [label], markdown=False))
+        print(f"\nwrote {output.out} (report.md, results.csv, results.json and "
+              f"{len(images[scenario])} images) in {wall:.1f} s")
+    return rows
+
+
+def compare_command(policies: Sequence[str], scenarios: Sequence[str], episodes: int, seed: int,
+                    out: str | Path | OutputSet, settings: EvalSettings,
+                    workers: int = 1, command: str = "", quiet: bool = False, check: bool = True
+                    ) -> list[dict[str, Any]]:
+    """Every policy on every scenario with the same seeds; writes the output set ``out`` (a
+    directory or an :class:`OutputSet`): ``report.md``, ``results.csv``, ``results.json`` and
+    the PNGs. ``check=False`` skips :func:`check_inputs` (the caller ran it)."""
+    if check:
+        check_inputs(policies, scenarios, seed, settings)
+    output = out if isinstance(out, OutputSet) else OutputSet(out)  # checks the path first
+    labels = [describe_policy(p) for p in policies]
+    seeds = list(range(seed, seed + episodes))
+    tasks = [EpisodeTask(p, sc, s, settings, keep_trace=(i == 0), label=lab)
+             for sc in scenarios for p, lab in zip(policies, labels, strict=True)
+             for i, s in enumerate(seeds)]
+    t0 = time.perf_counter()
+    res = run_tasks(tasks, workers, progress=None if quiet else _progress("compare"))
+    rows = [m for m, _ in res]
+    summary = summary_table(rows, labels, scenarios)
+    with output as staging:
+        write_csv(rows, staging / "results.csv")
+        images: dict[str, list[str]] = {}
+        for sc in scenarios:
+            traces = {m["policy"]: tr for m, tr in res if tr is not None and m["scenario"] == sc}
+            images[sc] = _plots_for(traces, staging, f"{sc}_", settings.delta,
+                                    f"{sc} (seed {seeds[0]})")
+        from .plots import plot_comparison
+
+        plot_comparison(rows, staging / "comparison.png", labels, scenarios)
+        images["_all"] = ["comparison.png"]
+        wall = time.perf_counter() - t0
+        report = markdown_report(rows, labels, scenarios, settings, seeds, command, wall,
+                                 images, workers)
+        atomic_write_text(staging / "report.md", report + "\n")
+        write_json({"command": command, "policies": list(policies), "scenarios": list(scenarios),
+                    "seeds": seeds, "settings": _settings_dict(settings), "wall_time_s": wall,
+                    "rows": rows, "summary": summary}, staging / "results.json")
+    if not quiet:
+        for sc in scenarios:
+            print(f"\n== {sc} ==")
+            print(format_table(summary[sc], labels, markdown=False))
+        print(f"\nwrote {output.out} (report.md, results.csv, results.json and "
+              f"{sum(len(v) for v in images.values())} images) in {wall:.0f} s")
+    return rows

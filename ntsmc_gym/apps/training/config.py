@@ -1,0 +1,214 @@
+"""What a training run is: :class:`TrainConfig`, the algorithms and their hyper-parameters.
+
+Hyper-parameters (:data:`HYPERPARAMS`) follow the rl-baselines3-zoo settings for PyBullet
+locomotion/manipulation tasks, scaled to a budget of 1e5-2e5 steps; docs/baselines.md gives
+their reasons.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import shlex
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from .paths import portable_path
+
+__all__ = [
+    "ALGOS",
+    "EVAL_SEED_OFFSET",
+    "HYPERPARAMS",
+    "TrainConfig",
+    "algo_class",
+    "policy_kwargs",
+    "train_command_line",
+]
+
+ALGOS = ("ppo", "sac", "td3")
+
+#: Seeds of the evaluation episodes during training are ``EVAL_SEED_OFFSET + i``: never the
+#: seeds 0, 1, ... of ``evaluate`` / ``compare``, so the best model is not selected on them.
+EVAL_SEED_OFFSET = 10_000
+
+#: Algorithm -> keyword arguments of the SB3 constructor (besides ``policy_kwargs``, see
+#: :func:`policy_kwargs`). ``"action_noise_std"`` (TD3) becomes a NormalActionNoise.
+HYPERPARAMS: dict[str, dict[str, Any]] = {
+    "ppo": dict(
+        learning_rate=3e-4, n_steps=1024, batch_size=128, n_epochs=10, gamma=0.99,
+        gae_lambda=0.95, clip_range=0.2, ent_coef=0.0, vf_coef=0.5, max_grad_norm=0.5,
+        use_sde=True, sde_sample_freq=4,
+    ),
+    "sac": dict(
+        learning_rate=7.3e-4, buffer_size=100_000, batch_size=256, gamma=0.98, tau=0.02,
+        train_freq=8, gradient_steps=8, learning_starts=5_000, ent_coef="auto",
+        use_sde=True,
+    ),
+    "td3": dict(
+        learning_rate=1e-3, buffer_size=100_000, batch_size=256, gamma=0.98, tau=0.005,
+        train_freq=8, gradient_steps=8, learning_starts=5_000, action_noise_std=0.1,
+    ),
+}
+
+
+def policy_kwargs(algo: str) -> dict[str, Any]:
+    """Default network of ``algo`` (imports torch)."""
+    import torch.nn as nn
+
+    if algo == "ppo":
+        return dict(log_std_init=-2.0, ortho_init=False, activation_fn=nn.ReLU,
+                    net_arch=dict(pi=[256, 256], vf=[256, 256]))
+    return dict(net_arch=[400, 300])
+
+
+def algo_class(algo: str) -> type:
+    """The SB3 class of ``"ppo"``, ``"sac"`` or ``"td3"``; ``ValueError`` otherwise."""
+    from stable_baselines3 import PPO, SAC, TD3
+
+    try:
+        return {"ppo": PPO, "sac": SAC, "td3": TD3}[algo]
+    except KeyError:
+        raise ValueError(f"unknown algo {algo!r}: expected one of {list(ALGOS)}") from None
+
+
+def _check_int(name: str, v: Any, minimum: int) -> None:
+    if isinstance(v, bool) or not isinstance(v, int) or v < minimum:
+        what = "a positive integer" if minimum == 1 else "an integer >= 0"
+        raise ValueError(f"{name} must be {what}, got {v!r}")
+
+
+@dataclass
+class TrainConfig:
+    """One training run.
+
+    Attributes:
+        algo: ``"ppo"``, ``"sac"`` or ``"td3"``.
+        out: output directory.
+        timesteps: total environment steps (with ``resume``: the total to reach).
+        scenario, observer, robot: the environment (as for ``evaluate``).
+        seed: seed of the learner and of the training episodes (>= 0).
+        n_envs: parallel environments (SubprocVecEnv when > 1).
+        resume: a checkpoint ``.zip`` to continue from (its statistics beside it).
+        episode_seconds: episode length, s (``None``: the scenario's default, 4 s).
+        eval_freq: environment steps between evaluations (0: none); the best model is kept.
+        eval_episodes: episodes per evaluation (seeds ``EVAL_SEED_OFFSET + i``).
+        checkpoint_freq: environment steps between checkpoints (0: none).
+        reward_error_scale (rad), reward_effort_weight: the env's reward knobs.
+        hyperparams: overrides of :data:`HYPERPARAMS` for this algorithm (JSON values).
+        progress: show a progress bar on stderr.
+        torch_threads: torch intra-op threads (1 on a shared 2-core machine).
+    """
+
+    algo: str
+    out: str
+    timesteps: int
+    scenario: str = "full"
+    observer: str = "adaptive"
+    robot: str = "puma560"
+    seed: int = 0
+    n_envs: int = 1
+    resume: str | None = None
+    episode_seconds: float | None = None
+    eval_freq: int = 20_000
+    eval_episodes: int = 5
+    checkpoint_freq: int = 50_000
+    reward_error_scale: float = 0.1
+    reward_effort_weight: float = 0.01
+    hyperparams: dict[str, Any] = field(default_factory=dict)
+    progress: bool = True
+    torch_threads: int = 1
+
+    def validate(self) -> None:
+        """Check names and numbers (no env is built); ``ValueError`` naming the bad field."""
+        from ntsmc_gym.envs.scenarios import SCENARIOS
+
+        if self.algo not in ALGOS:
+            raise ValueError(f"unknown algo {self.algo!r}: expected one of {list(ALGOS)}")
+        if self.scenario not in SCENARIOS:
+            raise ValueError(f"unknown scenario {self.scenario!r}: expected one of "
+                             f"{list(SCENARIOS)}")
+        for name in ("timesteps", "n_envs", "eval_episodes", "torch_threads"):
+            _check_int(name, getattr(self, name), 1)
+        for name in ("seed", "eval_freq", "checkpoint_freq"):
+            _check_int(name, getattr(self, name), 0)
+        if self.episode_seconds is not None and not (
+                isinstance(self.episode_seconds, int | float) and self.episode_seconds > 0
+                and math.isfinite(self.episode_seconds)):
+            raise ValueError(f"episode_seconds must be positive, got {self.episode_seconds!r}")
+        if not str(self.out):
+            raise ValueError("out (the output directory) is empty")
+        if self.resume is not None and not Path(self.resume).is_file():
+            raise ValueError(f"resume checkpoint {self.resume!r} does not exist")
+        if not isinstance(self.hyperparams, dict):
+            raise ValueError(f"hyperparams must be a dict, got {type(self.hyperparams).__name__}")
+        unknown = set(self.hyperparams) - set(HYPERPARAMS[self.algo]) - {"policy_kwargs"}
+        if unknown:
+            raise ValueError(f"unknown {self.algo} hyper-parameter(s) {sorted(unknown)}; "
+                             f"valid: {sorted(HYPERPARAMS[self.algo]) + ['policy_kwargs']}")
+        try:
+            json.dumps(self.hyperparams, allow_nan=False)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"hyperparams must be plain JSON values ({exc})") from None
+
+    def env_overrides(self) -> dict[str, Any]:
+        """Environment options besides robot and scenario (``make_env`` keywords)."""
+        kw: dict[str, Any] = dict(reward_error_scale=self.reward_error_scale,
+                                  reward_effort_weight=self.reward_effort_weight)
+        if self.episode_seconds is not None:
+            kw["episode_seconds"] = float(self.episode_seconds)
+        return kw
+
+    def env_kwargs(self) -> dict[str, Any]:
+        """``gym.make`` keywords: robot, scenario and :meth:`env_overrides`."""
+        return dict(robot=self.robot, scenario=self.scenario, **self.env_overrides())
+
+    def eval_seeds(self) -> list[int]:
+        """Seeds of the periodic evaluation episodes (the same at every evaluation)."""
+        return [EVAL_SEED_OFFSET + i for i in range(self.eval_episodes)]
+
+    def hyperparams_full(self) -> dict[str, Any]:
+        """:data:`HYPERPARAMS` of the algorithm with this run's overrides."""
+        return {**HYPERPARAMS[self.algo], **self.hyperparams}
+
+    def portable(self) -> dict[str, Any]:
+        """The fields as recorded in ``train_config.json`` (paths via ``portable_path``)."""
+        d = dataclasses.asdict(self)
+        anchors = [Path(self.out).absolute().parent]
+        d["out"] = portable_path(self.out)
+        d["resume"] = portable_path(self.resume, anchors)
+        for key in ("observer", "robot"):  # a tuned .json or a URDF path
+            if str(d[key]).endswith((".json", ".urdf")):
+                d[key] = portable_path(d[key], anchors)
+        return d
+
+
+def train_command_line(cfg: TrainConfig) -> str:
+    """The ``ntsmc-gym train ...`` line that runs ``cfg`` (paths via ``portable_path``)."""
+    d = cfg.portable()
+    default = TrainConfig(algo=cfg.algo, out=cfg.out, timesteps=cfg.timesteps)
+    parts = ["ntsmc-gym", "train", "--algo", cfg.algo, "--scenario", cfg.scenario,
+             "--observer", d["observer"]]
+    if cfg.robot != default.robot:
+        parts += ["--robot", d["robot"]]
+    parts += ["--timesteps", str(cfg.timesteps)]
+    if cfg.n_envs != default.n_envs:
+        parts += ["--n-envs", str(cfg.n_envs)]
+    parts += ["--seed", str(cfg.seed)]
+    optional = [("episode_seconds", "--episode-seconds"), ("eval_freq", "--eval-freq"),
+                ("eval_episodes", "--eval-episodes"), ("checkpoint_freq", "--checkpoint-freq"),
+                ("reward_error_scale", "--reward-error-scale"),
+                ("reward_effort_weight", "--reward-effort-weight"),
+                ("torch_threads", "--torch-threads")]
+    for name, flag in optional:
+        if getattr(cfg, name) != getattr(default, name):
+            parts += [flag, str(getattr(cfg, name))]
+    for key, value in sorted(cfg.hyperparams.items()):
+        parts += ["--hyperparam", f"{key}={json.dumps(value, separators=(',', ':'))}"]
+    if d["resume"] is not None:
+        parts += ["--resume", d["resume"]]
+    parts += ["--out", d["out"]]
+    if not cfg.progress:
+        parts.append("--no-progress")
+    return " ".join(shlex.quote(p) for p in parts)

@@ -1,0 +1,92 @@
+"""Training environments: a picklable env thunk (via :func:`ntsmc_gym.rollout.make_env`) and
+the vectorized env of a run.
+
+Sub-process workers ignore SIGINT, so a Ctrl-C reaches only the trainer, which saves a
+resumable checkpoint and closes the workers in order (no worker dies mid-message).
+"""
+
+from __future__ import annotations
+
+import signal
+from dataclasses import dataclass
+from typing import Any
+
+import gymnasium as gym
+
+from .config import TrainConfig
+
+__all__ = ["EnvThunk", "close_vec_env", "make_env_fn", "make_vec_env"]
+
+
+@dataclass(frozen=True)
+class EnvThunk:
+    """``make_env(robot, scenario, observer, **overrides)``, Monitor-wrapped, seeded; picklable
+    (it crosses to SubprocVecEnv workers)."""
+
+    robot: str
+    scenario: str
+    observer: str
+    overrides: tuple[tuple[str, Any], ...]
+    seed: int
+    monitor: bool = True
+    ignore_sigint: bool = False
+
+    def __call__(self) -> gym.Env:
+        from ntsmc_gym.rollout import make_env
+
+        if self.ignore_sigint:  # runs in the worker process
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+        env = make_env(self.robot, self.scenario, self.observer, **dict(self.overrides))
+        if self.monitor:
+            from stable_baselines3.common.monitor import Monitor
+
+            env = Monitor(env)
+        env.reset(seed=self.seed)
+        env.action_space.seed(self.seed)
+        return env
+
+
+def make_env_fn(env_kwargs: dict[str, Any], observer: str, seed: int, monitor: bool = True,
+                ignore_sigint: bool = False) -> EnvThunk:
+    """A thunk for ``gym.make`` keywords ``env_kwargs`` (``robot``, ``scenario`` and any
+    :class:`~ntsmc_gym.envs.ArmTrackingConfig` field) wrapped by ``observer``."""
+    kw = dict(env_kwargs)
+    robot = kw.pop("robot", "puma560")
+    scenario = kw.pop("scenario", "nominal")
+    return EnvThunk(robot, scenario, observer, tuple(sorted(kw.items())), int(seed), monitor,
+                    ignore_sigint)
+
+
+def make_vec_env(cfg: TrainConfig) -> Any:
+    """``cfg.n_envs`` training envs seeded ``cfg.seed + i``: a SubprocVecEnv (spawn) when
+    more than one, else a DummyVecEnv (no normalization yet)."""
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+    sub = cfg.n_envs > 1
+    fns = [make_env_fn(cfg.env_kwargs(), cfg.observer, cfg.seed + i, ignore_sigint=sub)
+           for i in range(cfg.n_envs)]
+    return SubprocVecEnv(fns, start_method="spawn") if sub else DummyVecEnv(fns)
+
+
+def close_vec_env(venv: Any, drain_s: float = 1.0) -> None:
+    """Close ``venv`` (any VecEnvWrapper stack), also after an interrupted ``step``.
+
+    SB3's ``SubprocVecEnv.close`` waits for one reply per worker when a step was in flight;
+    after a Ctrl-C inside ``step_wait`` some replies were already read, and that wait would
+    never end. So pending replies are drained here (up to ``drain_s`` s per worker) first.
+    """
+    base = venv
+    while hasattr(base, "venv"):
+        base = base.venv
+    if getattr(base, "waiting", False) and hasattr(base, "remotes"):
+        for remote in base.remotes:
+            try:
+                while remote.poll(drain_s):
+                    remote.recv()
+            except (EOFError, OSError):  # pragma: no cover - worker already gone
+                pass
+        base.waiting = False
+    try:
+        venv.close()
+    except (EOFError, BrokenPipeError, ConnectionResetError, OSError):  # pragma: no cover
+        pass

@@ -1,0 +1,171 @@
+"""Export a run's model into the package (``ntsmc_gym/baselines/<algo>``), and the table of
+the committed baselines.
+
+``export_baseline(run, dest)`` writes ``dest/model.zip`` (slimmed for inference: the
+optimizers' moment estimates are dropped, the policy is unchanged), ``model_obs_stats.json``
+and ``train_config.json`` (the
+run's record with portable paths and its evaluation history). The files are staged first
+and moved into ``dest`` at the end, the model last.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ntsmc_gym import PACKAGE_DIR
+from ntsmc_gym.apps.outputs import atomic_write_json, check_output_path
+
+from .checkpoints import load_model
+from .config import ALGOS, TrainConfig, train_command_line
+from .evaluation import EvalHistory
+from .obs_stats import load_obs_stats, save_obs_stats
+from .paths import EVALUATIONS, FINAL_MODEL, TRAIN_CONFIG, obs_stats_path
+
+__all__ = ["WHICH", "PreparedExport", "baselines_table", "export_baseline", "prepare_export",
+           "write_export"]
+
+WHICH = ("best_model", "model")
+
+
+@dataclass
+class PreparedExport:
+    """A checked export: the run's record and its model, loaded (see :func:`prepare_export`)."""
+
+    run: Path
+    dest: Path
+    which: str
+    record: dict[str, Any]
+    model: Any
+
+
+def prepare_export(run_dir: str | os.PathLike, dest: str | os.PathLike,
+                   which: str = "best_model") -> PreparedExport:
+    """Check an export and load its model (without unpickling), before writing anything.
+
+    Raises:
+        ValueError: ``which`` unknown; the model, its statistics or the run's record missing
+            or unreadable; the model not an SB3 model of the recorded algo; or ``dest`` not a
+            writable directory.
+    """
+    if which not in WHICH:
+        raise ValueError(f"which must be one of {list(WHICH)}, got {which!r}")
+    run = Path(run_dir)
+    if not run.is_dir():
+        raise ValueError(f"run directory {str(run_dir)!r} does not exist")
+    src = run / f"{which}.zip"
+    if not src.is_file():
+        raise ValueError(f"{str(src)!r} does not exist (a run without evaluations has no "
+                         "best_model: export --which model)")
+    load_obs_stats(obs_stats_path(src))
+    try:
+        record = json.loads((run / TRAIN_CONFIG).read_text(encoding="utf-8"))
+        algo = record["config"]["algo"]
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise ValueError(f"{str(run / TRAIN_CONFIG)!r} is missing or unreadable ({exc})") \
+            from None
+    if algo not in ALGOS:
+        raise ValueError(f"{str(run / TRAIN_CONFIG)!r} names an unknown algo {algo!r}")
+    check_output_path(dest, kind="directory")
+    model = load_model(src, algo, hyperparams=record.get("hyperparams"))
+    return PreparedExport(run, Path(dest), which, record, model)
+
+
+def _evaluations(run: Path) -> dict[str, list] | None:
+    path = run / EVALUATIONS
+    if path.is_file():
+        return EvalHistory.read(path).columns()
+    legacy = run / "evaluations.npz"  # runs of earlier versions (SB3 EvalCallback)
+    if legacy.is_file():
+        with np.load(legacy, allow_pickle=False) as d:
+            return {"timesteps": d["timesteps"].tolist(),
+                    "mean_reward": d["results"].mean(axis=1).tolist(),
+                    "mean_ep_length": d["ep_lengths"].mean(axis=1).tolist()}
+    return None
+
+
+def _portable_record(record: dict[str, Any]) -> dict[str, Any]:
+    """The record with portable paths and its command rebuilt from the configuration (records
+    of earlier versions hold the absolute ``sys.argv``)."""
+    out = dict(record)
+    fields = set(TrainConfig.__dataclass_fields__)
+    cfg = TrainConfig(**{k: v for k, v in record["config"].items() if k in fields})
+    out["config"] = cfg.portable()
+    out["command"] = train_command_line(cfg)
+    return out
+
+
+def write_export(prep: PreparedExport) -> Path:
+    """Write a prepared export into ``prep.dest``; returns ``dest/model.zip``."""
+    import torch
+
+    model, src, dest = prep.model, prep.run / f"{prep.which}.zip", prep.dest
+    for owner in (model.policy, getattr(model, "actor", None), getattr(model, "critic", None)):
+        opt = getattr(owner, "optimizer", None) if owner is not None else None
+        if isinstance(opt, torch.optim.Optimizer):
+            opt.state.clear()
+    ent_opt = getattr(model, "ent_coef_optimizer", None)
+    if isinstance(ent_opt, torch.optim.Optimizer):
+        ent_opt.state.clear()
+    out = _portable_record(prep.record)
+    out["exported_from"] = prep.which
+    evaluations = _evaluations(prep.run)
+    if evaluations is not None:
+        out["evaluations"] = evaluations
+    dest.mkdir(parents=True, exist_ok=True)
+    target = dest / FINAL_MODEL
+    staging = Path(tempfile.mkdtemp(prefix=".export-", dir=dest))
+    try:
+        model.save(str(staging / FINAL_MODEL))
+        save_obs_stats(load_obs_stats(obs_stats_path(src)), obs_stats_path(staging / FINAL_MODEL))
+        atomic_write_json(staging / TRAIN_CONFIG, out)
+        for name in sorted(p.name for p in staging.iterdir()):
+            if name != FINAL_MODEL:
+                os.replace(staging / name, dest / name)
+        os.replace(staging / FINAL_MODEL, target)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+    return target
+
+
+def export_baseline(run_dir: str | os.PathLike, dest: str | os.PathLike,
+                    which: str = "best_model") -> Path:
+    """Copy a run's ``which`` model (slimmed) and statistics to ``dest``; returns
+    ``dest/model.zip``. See the module docstring."""
+    return write_export(prepare_export(run_dir, dest, which))
+
+
+def baselines_table(root: str | os.PathLike | None = None) -> str:
+    """Markdown table of the committed baselines, read from their ``train_config.json``."""
+    root = Path(root) if root is not None else PACKAGE_DIR / "baselines"
+    lines = ["| algo | steps | wall time (s) | steps/s | n_envs | best eval at step | "
+             "best eval mean reward | best eval mean episode length (steps) | "
+             "best eval RMSE (rad) | model.zip (kB) |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    for algo in ALGOS:
+        f = root / algo / TRAIN_CONFIG
+        if not f.is_file():
+            continue
+        r = json.loads(f.read_text(encoding="utf-8"))
+        ev = r.get("evaluations") or {}
+        rewards = ev.get("mean_reward") or []
+        at, rew, length, rmse = "-", "-", "-", "-"
+        if rewards:
+            i = int(np.nanargmax(np.asarray(rewards, dtype=float)))
+            at, rew = ev["timesteps"][i], f"{rewards[i]:.1f}"
+            length = f"{ev['mean_ep_length'][i]:.0f}"
+            if ev.get("mean_rmse"):
+                rmse = f"{ev['mean_rmse'][i]:.3g}"
+        size = (root / algo / FINAL_MODEL).stat().st_size / 1024
+        wall = float(r["wall_time_s"])
+        lines.append(f"| {algo} | {r['timesteps']} | {wall:.0f} | {r['timesteps'] / wall:.0f} | "
+                     f"{r['config']['n_envs']} | {at} | {rew} | {length} | {rmse} | "
+                     f"{size:.0f} |")
+    return "\n".join(lines)

@@ -1,0 +1,227 @@
+"""Train (or resume) one Stable-Baselines3 baseline on ``ntsmc_gym/ArmTracking-v0``.
+
+The learner sees exactly what the model-based controllers see: the observation of the chosen
+state estimator (adaptive UKF by default, ``[q_hat, dq_hat, q_ref, dq_ref, ddq_ref]``),
+normalized by SB3's ``VecNormalize``, whose statistics are saved next to every model file.
+
+Output directory (``train(config)``)::
+
+    model.zip (+ model_obs_stats.json)              final model
+    best_model.zip (+ best_model_obs_stats.json)    best periodic evaluation
+    checkpoints/step_<N>.zip (+ statistics, + _replay_buffer.npz for SAC/TD3)
+    evaluations.json                                evaluation history (.evaluation)
+    tb/                                             TensorBoard logs
+    train_config.json                               command, configuration, steps, wall time
+
+On Ctrl-C the run saves a resumable checkpoint
+``checkpoints/step_<N>.zip``, records ``"status": "interrupted"`` and re-raises.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ntsmc_gym.apps.outputs import atomic_write_json, check_output_path
+
+from .checkpoints import load_model, load_replay_buffer, read_model_data, save_model
+from .config import TrainConfig, algo_class, policy_kwargs, train_command_line
+from .evaluation import EvalHistory
+from .obs_stats import load_obs_stats
+from .paths import (
+    BEST_MODEL,
+    EVALUATIONS,
+    FINAL_MODEL,
+    TRAIN_CONFIG,
+    checkpoint_path,
+    obs_stats_path,
+    replay_buffer_path,
+)
+
+__all__ = ["TrainResult", "check_inputs", "train"]
+
+CLIP_OBS = 10.0
+
+
+@dataclass
+class TrainResult:
+    """What :func:`train` produced: paths, steps and wall time (s)."""
+
+    model_path: Path
+    best_model_path: Path | None
+    timesteps: int
+    wall_time_s: float
+    config: dict[str, Any]
+
+
+def check_inputs(cfg: TrainConfig) -> None:
+    """Everything :func:`train` needs, checked before any work: the config, the output
+    directory (creatable; empty, or a previous run when resuming), the environment (one is
+    built and closed: robot, scenario, observer, options) and the resume checkpoint
+    (an SB3 model of ``cfg.algo`` for this observation, statistics beside it, fewer steps
+    than ``cfg.timesteps``).
+
+    Raises:
+        ValueError: naming the first problem found.
+    """
+    from ntsmc_gym.rollout import make_env
+
+    cfg.validate()
+    out = check_output_path(cfg.out, kind="directory")
+    if out.is_dir() and any(out.iterdir()):
+        if cfg.resume is None:
+            raise ValueError(f"output directory {cfg.out!r} is not empty: choose a new one, or "
+                             "continue the run in it with --resume <checkpoint .zip>")
+        if not (out / TRAIN_CONFIG).is_file():
+            raise ValueError(f"output directory {cfg.out!r} is not empty and holds no "
+                             f"training run ({TRAIN_CONFIG}): choose a new or empty one")
+    env = make_env(cfg.robot, cfg.scenario, cfg.observer, **cfg.env_overrides())
+    try:
+        obs_shape = tuple(env.observation_space.shape)
+    finally:
+        env.close()
+    if cfg.resume is None:
+        return
+    data = read_model_data(cfg.resume)
+    module = str(data.get("policy_class", {}).get("__module__", ""))
+    expected = algo_class(cfg.algo).policy_aliases["MlpPolicy"].__module__
+    if module != expected:
+        raise ValueError(f"resume checkpoint {cfg.resume!r} is not a {cfg.algo} model "
+                         f"(policy from {module or 'nowhere'!r})")
+    saved = tuple(data.get("observation_space", {}).get("_shape", ()))
+    if saved != obs_shape:
+        raise ValueError(f"resume checkpoint {cfg.resume!r} takes observations of shape {saved}"
+                         f", observer {cfg.observer!r} gives {obs_shape}")
+    stats = load_obs_stats(obs_stats_path(cfg.resume))
+    if (stats.obs_dim,) != obs_shape:
+        raise ValueError(f"statistics beside {cfg.resume!r} are for shape ({stats.obs_dim},)")
+    steps = int(data.get("num_timesteps", 0))
+    if steps >= cfg.timesteps:
+        raise ValueError(f"checkpoint {cfg.resume!r} already has {steps} steps >= "
+                         f"timesteps {cfg.timesteps}")
+
+
+def _new_model(cfg: TrainConfig, venv: Any, hp: dict[str, Any], out: Path) -> Any:
+    from stable_baselines3.common.noise import NormalActionNoise
+
+    kwargs = dict(hp)
+    pk = {**policy_kwargs(cfg.algo), **kwargs.pop("policy_kwargs", {})}
+    noise_std = kwargs.pop("action_noise_std", None)
+    if noise_std is not None:
+        n = venv.action_space.shape[0]
+        kwargs["action_noise"] = NormalActionNoise(np.zeros(n), float(noise_std) * np.ones(n))
+    return algo_class(cfg.algo)("MlpPolicy", venv, policy_kwargs=pk, seed=cfg.seed,
+                                device="cpu", tensorboard_log=str(out / "tb"), verbose=0,
+                                **kwargs)
+
+
+def _previous_wall_time(out: Path) -> float:
+    try:
+        return float(json.loads((out / TRAIN_CONFIG).read_text()).get("wall_time_s", 0.0))
+    except (OSError, ValueError, TypeError, AttributeError):
+        return 0.0
+
+
+def _history(cfg: TrainConfig, out: Path) -> EvalHistory:
+    seeds = cfg.eval_seeds()
+    path = out / EVALUATIONS
+    if cfg.resume is not None and path.is_file():
+        try:
+            history = EvalHistory.read(path)
+        except ValueError:
+            return EvalHistory(seeds)
+        if history.seeds == seeds:
+            return history
+    return EvalHistory(seeds)
+
+
+def train(cfg: TrainConfig, *, check: bool = True) -> TrainResult:
+    """Train (or resume) one SB3 baseline; see the module docstring for the outputs.
+
+    Args:
+        cfg: the run.
+        check: run :func:`check_inputs` first (``False`` if the caller just did).
+    """
+    if check:
+        check_inputs(cfg)
+    import torch
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    from .callbacks import make_callbacks
+    from .envs import close_vec_env, make_vec_env
+
+    torch.set_num_threads(cfg.torch_threads)
+    out = Path(cfg.out)
+    previous = _previous_wall_time(out) if cfg.resume is not None else 0.0
+    out.mkdir(parents=True, exist_ok=True)
+    hp = cfg.hyperparams_full()
+    norm_reward = cfg.algo == "ppo"
+    history = _history(cfg, out)
+    closable: list[Any] = []
+    venv = make_vec_env(cfg)
+
+    def record(status: str, steps: int, wall: float) -> dict[str, Any]:
+        data = {
+            "command": train_command_line(cfg),
+            "config": cfg.portable(),
+            "hyperparams": hp,
+            "policy_kwargs": repr({**policy_kwargs(cfg.algo), **hp.get("policy_kwargs", {})}),
+            "vecnormalize": {"norm_obs": True, "norm_reward": norm_reward,
+                             "clip_obs": CLIP_OBS},
+            "eval_seeds": cfg.eval_seeds() if cfg.eval_freq > 0 else [],
+            "status": status,
+            "timesteps": int(steps),
+            "wall_time_s": previous + wall,
+            "this_run_wall_time_s": wall,
+        }
+        atomic_write_json(out / TRAIN_CONFIG, data)
+        return data
+
+    try:
+        if cfg.resume is not None:
+            venv = load_obs_stats(obs_stats_path(cfg.resume)).to_vecnormalize(venv)
+            model = load_model(cfg.resume, cfg.algo, env=venv, hyperparams=hp,
+                               tensorboard_log=str(out / "tb"))
+            rb = replay_buffer_path(cfg.resume)
+            if getattr(model, "replay_buffer", None) is not None and rb.is_file():
+                load_replay_buffer(model, rb)
+            history.truncate(int(model.num_timesteps))
+        else:
+            venv = VecNormalize(venv, norm_obs=True, norm_reward=norm_reward, clip_obs=CLIP_OBS,
+                                gamma=float(hp.get("gamma", 0.99)))
+            model = _new_model(cfg, venv, hp, out)
+        record("running", model.num_timesteps, 0.0)
+        callbacks, closable = make_callbacks(cfg, out, history)
+        t0 = time.perf_counter()
+        try:
+            model.learn(total_timesteps=cfg.timesteps - int(model.num_timesteps),
+                        callback=callbacks, tb_log_name=cfg.algo,
+                        reset_num_timesteps=cfg.resume is None, progress_bar=False)
+        except KeyboardInterrupt:
+            for c in closable:
+                c.close()
+            ckpt = save_model(model, checkpoint_path(out, model.num_timesteps),
+                              replay_buffer=True)
+            record("interrupted", model.num_timesteps, time.perf_counter() - t0)
+            print(f"\ninterrupted at step {model.num_timesteps}; continue with --resume {ckpt}",
+                  file=sys.stderr)
+            raise
+        except Exception:
+            record("failed", model.num_timesteps, time.perf_counter() - t0)
+            raise
+        wall = time.perf_counter() - t0
+        model_path = save_model(model, out / FINAL_MODEL)
+        best = out / BEST_MODEL
+        best_path = best if history.best is not None and best.is_file() else None
+        data = record("complete", model.num_timesteps, wall)
+        return TrainResult(model_path, best_path, int(model.num_timesteps), wall, data)
+    finally:
+        for c in closable:
+            c.close()
+        close_vec_env(venv)

@@ -1,0 +1,305 @@
+"""Tuning a controller's gains with MCSS on training seeds: :func:`tune_policy`.
+
+Search spaces (:data:`SEARCH_SPACES`): a handful of fields of each policy's config dataclass,
+gains searched in log10 (they span decades), damping ratios linearly. Every range contains
+the config's default. Units as in :mod:`ntsmc_gym.policies` (e = q − q_d in rad):
+
+======================  ==================================================================
+``pd``, ``ctc``         ``omega`` 3-100 rad/s (log; closed-loop bandwidth), ``zeta``
+                        0.3-2 (linear; damping ratio)
+``smc``                 ``lam`` 1-100 1/s (surface slope), ``k`` 1-1000 rad/s² (switching
+                        gain), ``phi`` 0.01-10 rad/s (boundary layer), all log
+``ntsmc``               ``beta`` 1-300 (surface gain B), ``k`` 1-1000 rad/s², log
+``ntsmc-sat``           as ``ntsmc`` plus ``phi`` 0.001-0.5 rad (boundary layer), log
+``nn-ntsmc``            ``beta`` 2-300, ``k_s`` 50-5e4 1/s² (linear robust term), ``k_r``
+                        0.1-100 rad/s² (tanh term), ``gain`` 1e3-1e8 (learning rate Γ), log
+======================  ==================================================================
+
+Cost of a candidate: the mean over the training seeds of the episode's tracking RMSE
+``sqrt(mean_{t,j} (q − q_ref)²)`` (rad, :func:`ntsmc_gym.apps.evaluation.metrics.rmse`) from
+:func:`ntsmc_gym.rollout.rollout` with the chosen observer; a terminated episode (joint limit,
+non-finite state, non-finite torque) costs :data:`FAILED_EPISODE_COST`. The defaults are
+scored first on the same seeds; if no candidate beats them the defaults are kept (the file
+says ``"source": "defaults"``), so the tuned gains are never worse on the training seeds.
+Evaluate the result on *other* seeds (``ntsmc-gym evaluate`` starts at seed 0; the default
+training seeds are 1000-1002).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from ntsmc_gym.apps.jobs import check_workers
+from ntsmc_gym.apps.outputs import check_output_path
+from ntsmc_gym.optim import OptimizeResult
+
+from .checks import check_seconds, check_seed, check_seeds
+from .gains import save_gains
+from .search import check_budget, check_method, population_search
+
+__all__ = ["FAILED_EPISODE_COST", "SEARCH_SPACES", "GainRange", "PolicyTuneResult",
+           "PolicyTuningConfig", "PolicyTuningCost", "default_params", "tune_policy"]
+
+#: cost of a terminated episode, rad (above any RMSE an arm inside its joint limits can have)
+FAILED_EPISODE_COST = 100.0
+
+
+@dataclass(frozen=True)
+class GainRange:
+    """One tuned config field: ``low <= value <= high`` (its units); ``log``: searched in
+    log10 (decision variable ``log10(value)``), else linearly."""
+
+    field: str
+    low: float
+    high: float
+    log: bool = True
+
+    def bounds(self) -> tuple[float, float]:
+        """Range of the decision variable."""
+        if self.log:
+            return math.log10(self.low), math.log10(self.high)
+        return float(self.low), float(self.high)
+
+    def value(self, x: float) -> float:
+        """Decision variable -> field value."""
+        return float(10.0 ** x) if self.log else float(x)
+
+
+_OMEGA = GainRange("omega", 3.0, 100.0)
+_ZETA = GainRange("zeta", 0.3, 2.0, log=False)
+_K = GainRange("k", 1.0, 1000.0)
+
+#: policy name -> the fields it tunes (module docstring)
+SEARCH_SPACES: dict[str, tuple[GainRange, ...]] = {
+    "pd": (_OMEGA, _ZETA),
+    "ctc": (_OMEGA, _ZETA),
+    "smc": (GainRange("lam", 1.0, 100.0), _K, GainRange("phi", 0.01, 10.0)),
+    "ntsmc": (GainRange("beta", 1.0, 300.0), _K),
+    "ntsmc-sat": (GainRange("beta", 1.0, 300.0), _K, GainRange("phi", 1e-3, 0.5)),
+    "nn-ntsmc": (GainRange("beta", 2.0, 300.0), GainRange("k_s", 50.0, 5e4),
+                 GainRange("k_r", 0.1, 100.0), GainRange("gain", 1e3, 1e8)),
+}
+
+
+def _space(policy: str) -> tuple[GainRange, ...]:
+    if policy not in SEARCH_SPACES:
+        raise ValueError(f"unknown policy {policy!r}: expected one of {list(SEARCH_SPACES)}")
+    return SEARCH_SPACES[policy]
+
+
+def default_params(policy: str) -> dict[str, Any]:
+    """The config defaults of the fields ``policy`` tunes."""
+    from ntsmc_gym.policies import POLICIES
+
+    space = _space(policy)
+    defaults = POLICIES[policy][0].config_class()
+    return {g.field: getattr(defaults, g.field) for g in space}
+
+
+@dataclass(frozen=True)
+class PolicyTuningConfig:
+    """What :func:`tune_policy` tunes (validated at construction; ``ValueError`` names a bad
+    field).
+
+    Attributes:
+        policy: a name of :data:`SEARCH_SPACES` (= ``ntsmc_gym.policies.POLICIES``).
+        scenario, observer, robot: of the training env (:func:`ntsmc_gym.rollout.make_env`);
+            observer a name or a tuned-covariance ``.json`` path.
+        budget: candidate evaluations (each one episode per seed), >= 4.
+        seeds: training episode seeds (distinct from the evaluation seeds).
+        episode_seconds: training episode length, s.
+        method: ``"mcss"`` or ``"css"``. optimizer_seed: its seed.
+        n_agents: population size (``None``: :func:`~.search.default_agents`).
+        env_overrides: further ``ArmTrackingConfig`` fields.
+    """
+
+    policy: str = "ctc"
+    scenario: str = "full"
+    observer: str = "adaptive"
+    budget: int = 60
+    seeds: tuple[int, ...] = (1000, 1001, 1002)
+    robot: str = "puma560"
+    episode_seconds: float = 2.0
+    method: str = "mcss"
+    optimizer_seed: int = 0
+    n_agents: int | None = None
+    env_overrides: Mapping[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        _space(self.policy)
+        budget, agents = check_budget(self.budget, self.n_agents)
+        object.__setattr__(self, "budget", budget)
+        object.__setattr__(self, "n_agents", agents)
+        object.__setattr__(self, "seeds", check_seeds(self.seeds))
+        object.__setattr__(self, "episode_seconds", check_seconds(self.episode_seconds))
+        object.__setattr__(self, "optimizer_seed",
+                           check_seed(self.optimizer_seed, "optimizer_seed"))
+        object.__setattr__(self, "env_overrides", dict(self.env_overrides))
+        if isinstance(self.observer, os.PathLike):
+            object.__setattr__(self, "observer", os.fspath(self.observer))
+        check_method(self.method)
+        for key in ("scenario", "observer", "robot"):
+            if not isinstance(getattr(self, key), str) or not getattr(self, key):
+                raise ValueError(f"{key} must be a non-empty string, got "
+                                 f"{getattr(self, key)!r}")
+
+
+#: one live training env per process (workers keep theirs across the candidates of a batch)
+_ENV_CACHE: dict[str, gym.Env] = {}
+
+
+def _release_env() -> None:
+    while _ENV_CACHE:
+        _ENV_CACHE.popitem()[1].close()
+
+
+class PolicyTuningCost:
+    """Picklable cost: decision vector (d,) -> mean tracking RMSE over the seeds, rad."""
+
+    def __init__(self, config: PolicyTuningConfig) -> None:
+        self.config = config
+        self.space = _space(config.policy)
+
+    def bounds(self) -> list[tuple[float, float]]:
+        return [g.bounds() for g in self.space]
+
+    def params(self, x: np.ndarray) -> dict[str, float]:
+        """Decision vector -> config fields."""
+        x = np.asarray(x, dtype=float).reshape(-1)
+        if x.shape != (len(self.space),):
+            raise ValueError(f"decision vector must have shape ({len(self.space)},), "
+                             f"got {x.shape}")
+        return {g.field: g.value(v) for g, v in zip(self.space, x, strict=True)}
+
+    def env(self) -> gym.Env:
+        """This process's training env (built on first use; raises ``ValueError`` for a bad
+        robot, scenario, observer or option)."""
+        from ntsmc_gym.rollout import make_env
+
+        c = self.config
+        key = json.dumps([c.robot, c.scenario, c.observer, c.episode_seconds,
+                          sorted(c.env_overrides.items())], default=repr)
+        if key not in _ENV_CACHE:
+            _release_env()
+            _ENV_CACHE[key] = make_env(c.robot, c.scenario, c.observer,
+                                       episode_seconds=c.episode_seconds, **c.env_overrides)
+        return _ENV_CACHE[key]
+
+    def episode_costs(self, params: Mapping[str, Any]) -> list[float]:
+        """Tracking RMSE (rad) of each training seed with these gains."""
+        from ntsmc_gym.apps.evaluation.metrics import rmse
+        from ntsmc_gym.policies import make_policy
+        from ntsmc_gym.rollout import rollout
+
+        env = self.env()
+        out = []
+        for seed in self.config.seeds:
+            policy = make_policy(self.config.policy, env, **params)
+            try:
+                with np.errstate(all="ignore"):
+                    trace = rollout(env, policy, seed, policy=self.config.policy)
+            except FloatingPointError:  # the law produced a non-finite torque
+                out.append(FAILED_EPISODE_COST)
+                continue
+            e = trace.q - trace.q_ref
+            ok = not trace.terminated and bool(np.all(np.isfinite(e)))
+            out.append(min(rmse(e), FAILED_EPISODE_COST) if ok else FAILED_EPISODE_COST)
+        return out
+
+    def evaluate(self, params: Mapping[str, Any]) -> float:
+        """Mean of :meth:`episode_costs`."""
+        return float(np.mean(self.episode_costs(params)))
+
+    def __call__(self, x: np.ndarray) -> float:
+        return self.evaluate(self.params(x))
+
+
+@dataclass
+class PolicyTuneResult:
+    """Outcome of :func:`tune_policy`.
+
+    Attributes:
+        policy: the name. params: the chosen fields. cost: their mean tracking RMSE, rad.
+        default_cost: the defaults' cost on the same seeds. source: ``"optimizer"`` or
+        ``"defaults"`` (no candidate beat them). optimizer: the search's result.
+        config: what was tuned. path: the gains file written, if any.
+    """
+
+    policy: str
+    params: dict[str, Any]
+    cost: float
+    default_cost: float
+    source: str
+    optimizer: OptimizeResult
+    config: PolicyTuningConfig
+    path: str | None = None
+
+
+def check_policy_setup(config: PolicyTuningConfig) -> None:
+    """Build the training env and the default policy once (``ValueError`` for a bad robot,
+    scenario, observer, option, or an observer that gives the policy no velocity)."""
+    from ntsmc_gym.policies import make_policy
+
+    cost = PolicyTuningCost(config)
+    make_policy(config.policy, cost.env(), **default_params(config.policy))
+
+
+def tune_policy(config: PolicyTuningConfig | None = None, *, workers: int = 1,
+                progress: bool = True, out: str | os.PathLike | None = None,
+                **fields: Any) -> PolicyTuneResult:
+    """Tune ``config.policy``'s gains (module docstring) and optionally write a gains file.
+
+    Args:
+        config: what to tune; or pass its fields as keywords (``policy="pd", budget=8``).
+        workers: processes evaluating each population (the result is identical for any).
+        progress: a tqdm bar with the best cost so far.
+        out: the gains JSON to write (atomically; the path is checked before any work).
+
+    Raises:
+        ValueError: a bad field, robot, scenario, observer or output path, before any work.
+    """
+    if config is None:
+        config = PolicyTuningConfig(**fields)
+    elif fields:
+        raise ValueError(f"pass either config or its fields, not both: {sorted(fields)}")
+    check_workers(workers)
+    if out is not None:
+        check_output_path(out, kind="file")
+    c = config
+    try:
+        check_policy_setup(c)
+        cost = PolicyTuningCost(c)
+        defaults = default_params(c.policy)
+        default_cost = cost.evaluate(defaults)
+        res = population_search(cost, cost.bounds(), budget=c.budget, n_agents=int(c.n_agents),
+                                method=c.method, seed=c.optimizer_seed, workers=workers,
+                                progress=progress, desc=f"tune-policy {c.policy}")
+    finally:
+        _release_env()
+    if res.fun <= default_cost:
+        params, best, source = cost.params(res.x), float(res.fun), "optimizer"
+    else:
+        params, best, source = defaults, default_cost, "defaults"
+    result = PolicyTuneResult(c.policy, params, best, default_cost, source, res, c)
+    if out is not None:
+        save_gains(out, {
+            "policy": c.policy, "params": params, "cost": best, "seeds": list(c.seeds),
+            "scenario": c.scenario, "observer": c.observer, "robot": c.robot,
+            "budget": c.budget, "method": c.method, "optimizer_seed": c.optimizer_seed,
+            "episode_seconds": c.episode_seconds, "nfev": int(res.nfev),
+            "n_agents": int(c.n_agents), "default_cost": default_cost, "source": source,
+            "improved": bool(best < default_cost), "history": list(res.history),
+            "search_space": {g.field: {"low": g.low, "high": g.high, "log": g.log}
+                             for g in cost.space},
+            **({"env_overrides": dict(c.env_overrides)} if c.env_overrides else {}),
+        })
+        result.path = os.fspath(out)
+    return result
