@@ -14,14 +14,19 @@ import sys
 from collections.abc import Sequence
 from types import ModuleType
 
-from ntsmc_gym.apps.commands import COMMAND_MODULES
+from ntsmc_gym.apps.commands import COMMANDS
 from ntsmc_gym.apps.errors import UserError
 
 __all__ = ["build_parser", "main"]
 
 
 def _modules() -> list[ModuleType]:
-    return [importlib.import_module(f"ntsmc_gym.apps.commands.{m}") for m in COMMAND_MODULES]
+    modules = [importlib.import_module(f"ntsmc_gym.apps.commands.{m}") for m in COMMANDS.values()]
+    for name, module in zip(COMMANDS, modules, strict=True):
+        if module.NAME != name:
+            raise RuntimeError(f"command module {module.__name__} declares {module.NAME!r}, "
+                               f"registered as {name!r}")
+    return modules
 
 
 def build_parser() -> tuple[argparse.ArgumentParser, dict[str, ModuleType]]:

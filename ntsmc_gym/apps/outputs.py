@@ -1,7 +1,7 @@
 """Output files and output sets, written atomically.
 
-* :func:`atomic_write_text` / :func:`atomic_write_json`: one file, via a temporary file in the
-  same directory and ``os.replace`` (readers never see half a file).
+* :func:`atomic_write_text` (from :mod:`ntsmc_gym.atomic`) / :func:`atomic_write_json`: one
+  file, via a temporary file in the same directory and ``os.replace``.
 * :class:`OutputSet`: a whole directory of results, staged in a hidden sibling directory and
   renamed into place at the end, so an interrupted run leaves either the previous complete set
   or the new complete set, never a mix (no stale plots beside a new report). The target is
@@ -29,34 +29,13 @@ from typing import Any
 
 import numpy as np
 
+from ntsmc_gym.atomic import atomic_write_text
+
 __all__ = ["MARKER", "OutputSet", "atomic_write_json", "atomic_write_text", "check_output_path",
            "json_safe"]
 
 #: marker file that identifies a directory as an ntsmc-gym output set
 MARKER = ".ntsmc-gym-output"
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
-def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
-    """Write ``text`` (UTF-8) to ``path`` atomically; creates parent directories."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; give the usual mode
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
 
 
 def json_safe(value: Any) -> Any:

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ntsmc_gym.atomic import atomic_write_text
 from ntsmc_gym.robots.dh import urdf_from_dh
 from ntsmc_gym.robots.models import BUILTIN, HOME
 
@@ -61,9 +62,7 @@ def write_builtin_assets(directory: Path = ASSET_DIR) -> list[Path]:
         variants = (False, True) if any(lk.armature > 0 for lk in factory().links) else (False,)
         for armature in variants:
             path = directory / builtin_urdf_path(name, armature).name
-            tmp = path.with_suffix(".tmp")
-            tmp.write_text(urdf_from_dh(factory(), armature=armature))
-            os.replace(tmp, path)
+            atomic_write_text(path, urdf_from_dh(factory(), armature=armature))
             written.append(path)
     return written
 

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import functools
 import os
+from collections.abc import Callable
 from pathlib import Path
 
 import gymnasium as gym
@@ -12,7 +14,20 @@ from .ukf_observation import OracleUKFObservation, UKFObservation
 
 __all__ = ["OBSERVERS", "make_observer"]
 
-OBSERVERS = ("none", "fd", "fixed", "adaptive", "oracle")
+def _none(env: gym.Env, **kwargs) -> gym.Env:
+    if kwargs:
+        raise ValueError(f"observer 'none' takes no options, got {sorted(kwargs)}")
+    return env
+
+
+#: observer name -> ``factory(env, **options)`` (one registry style, as POLICIES and METHODS)
+OBSERVERS: dict[str, Callable[..., gym.Env]] = {
+    "none": _none,
+    "fd": FiniteDifferenceObservation,
+    "fixed": functools.partial(UKFObservation, covariances="fixed"),
+    "adaptive": functools.partial(UKFObservation, covariances="adaptive"),
+    "oracle": OracleUKFObservation,
+}
 
 
 def make_observer(env: gym.Env, name: str | os.PathLike = "adaptive", **kwargs) -> gym.Env:
@@ -21,19 +36,16 @@ def make_observer(env: gym.Env, name: str | os.PathLike = "adaptive", **kwargs) 
     ``"none"`` returns ``env`` unchanged (raw measurements); ``"fd"``
     :class:`FiniteDifferenceObservation`; ``"fixed"`` / ``"adaptive"`` :class:`UKFObservation`;
     ``"oracle"`` :class:`OracleUKFObservation` (analysis only); any other string or path that
-    names an existing ``.json`` file: a UKF with those tuned covariances.  ``kwargs`` go to
-    the wrapper.
+    ends in ``.json``: a UKF with those tuned covariances.  ``kwargs`` go to the wrapper.
+
+    >>> import gymnasium as gym, ntsmc_gym
+    >>> env = make_observer(gym.make("ntsmc_gym/ArmTracking-v0"), "fd")
+    >>> sorted(env.get_wrapper_attr("task_spec").obs_layout)
+    ['ddq_ref', 'dq', 'dq_ref', 'q', 'q_ref']
+    >>> env.close()
     """
     if isinstance(name, str) and name in OBSERVERS:
-        if name == "none":
-            if kwargs:
-                raise ValueError(f"observer 'none' takes no options, got {sorted(kwargs)}")
-            return env
-        if name == "fd":
-            return FiniteDifferenceObservation(env, **kwargs)
-        if name == "oracle":
-            return OracleUKFObservation(env, **kwargs)
-        return UKFObservation(env, covariances=name, **kwargs)
+        return OBSERVERS[name](env, **kwargs)
     if isinstance(name, str | os.PathLike) and Path(name).suffix == ".json":
         return UKFObservation(env, covariances=name, **kwargs)  # missing file -> clear error
     raise ValueError(f"unknown observer {name!r}: expected one of {list(OBSERVERS)} or a path "

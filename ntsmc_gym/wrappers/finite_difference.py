@@ -23,6 +23,17 @@ class FiniteDifferenceObservation(EstimatorObservation):
     Args:
         env: an ``ntsmc_gym/ArmTracking-v0`` environment (possibly wrapped).
         cutoff_hz: low-pass corner frequency, Hz, ``0 < cutoff_hz``.
+
+    >>> import gymnasium as gym, ntsmc_gym
+    >>> env = FiniteDifferenceObservation(gym.make("ntsmc_gym/ArmTracking-v0"), cutoff_hz=10.0)
+    >>> obs, _ = env.reset(seed=0)
+    >>> obs.shape, float(abs(obs[6:12]).max())   # [q, dq, q_ref, dq_ref, ddq_ref]; dq starts at 0
+    ((30,), 0.0)
+    >>> FiniteDifferenceObservation(env, cutoff_hz=-1)
+    Traceback (most recent call last):
+    ...
+    ValueError: cutoff_hz must be a positive finite number, got -1
+    >>> env.close()
     """
 
     def __init__(self, env: gym.Env, cutoff_hz: float = 10.0) -> None:

@@ -21,12 +21,13 @@ from __future__ import annotations
 import json
 import math
 import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from ntsmc_gym.atomic import atomic_write_text
 
 __all__ = ["TunedCovariances", "load_tuned_covariances", "save_tuned_covariances"]
 
@@ -135,16 +136,5 @@ def save_tuned_covariances(
             "R_diag": np.asarray(R_diag, dtype=float).tolist(), "scenario": scenario,
             "cost": float(cost), "seeds": [int(s) for s in seeds], "robot": str(robot)}
     tuned = _validate(data, str(path))
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=p.name + ".", suffix=".tmp", dir=p.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            json.dump(tuned.to_dict(), fh, indent=2)
-            fh.write("\n")
-        os.replace(tmp, p)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    atomic_write_text(path, json.dumps(tuned.to_dict(), indent=2, allow_nan=False) + "\n")
     return tuned

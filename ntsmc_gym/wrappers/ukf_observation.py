@@ -155,6 +155,17 @@ class UKFObservation(EstimatorObservation):
     ``reinitialized`` (bool).  The filter is re-initialized at every reset:
     ``x0 = [z_q, 0]`` (or ``[z_q, z_dq]`` with measured velocities), ``P0`` from
     :attr:`_P0`, Q/R back to their initial values.
+
+    >>> import gymnasium as gym, ntsmc_gym
+    >>> env = UKFObservation(gym.make("ntsmc_gym/ArmTracking-v0", scenario="noise"), "adaptive")
+    >>> obs, info = env.reset(seed=0)
+    >>> obs.shape, info["ukf"]["P_diag"].shape
+    ((30,), (12,))
+    >>> UKFObservation(env, "magic")
+    Traceback (most recent call last):
+    ...
+    ValueError: covariances must be 'adaptive', 'fixed' or a JSON path, got 'magic'
+    >>> env.close()
     """
 
     def __init__(

@@ -5,14 +5,14 @@ and ``run(args) -> int``. ``run`` validates every input *before* any work and ra
 :class:`~ntsmc_gym.apps.errors.UserError` for bad input (exit 2, no traceback).
 """
 
-#: subcommand modules, in the order ``ntsmc-gym --help`` lists them
-COMMAND_MODULES = (
-    "evaluate",
-    "compare",
-    "train",
-    "export_baseline",
-    "tune_ukf",
-    "tune_policy",
-    "compare_estimators",
-    "bench",
-)
+#: subcommand -> its module in this package, in the order ``ntsmc-gym --help`` lists them
+COMMANDS: dict[str, str] = {
+    "evaluate": "evaluate",
+    "compare": "compare",
+    "train": "train",
+    "export-baseline": "export_baseline",
+    "tune-ukf": "tune_ukf",
+    "tune-policy": "tune_policy",
+    "compare-estimators": "compare_estimators",
+    "bench": "bench",
+}

@@ -18,6 +18,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from ntsmc_gym.atomic import atomic_path  # noqa: E402
 from ntsmc_gym.rollout import EpisodeTrace  # noqa: E402
 
 from .episodes import summarize  # noqa: E402
@@ -29,13 +30,12 @@ DPI = 80
 
 
 def _save(fig, path: str | os.PathLike) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.stem + ".tmp.png")
-    fig.savefig(tmp, dpi=DPI, bbox_inches="tight")
-    plt.close(fig)
-    os.replace(tmp, path)
-    return path
+    try:
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, dpi=DPI, bbox_inches="tight")
+    finally:
+        plt.close(fig)
+    return Path(path)
 
 
 def _joint_axes(n: int, title: str):
@@ -185,10 +185,8 @@ def save_gif(frames: Sequence[np.ndarray], path: str | os.PathLike, fps: float) 
 
     if not frames:
         raise ValueError("no frames to write")
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     imgs = [Image.fromarray(np.asarray(f, dtype=np.uint8)) for f in frames]
-    tmp = path.with_name(path.stem + ".tmp.gif")
-    imgs[0].save(tmp, save_all=True, append_images=imgs[1:], duration=int(1000 / fps), loop=0)
-    os.replace(tmp, path)
-    return path
+    with atomic_path(path) as tmp:
+        imgs[0].save(tmp, save_all=True, append_images=imgs[1:], duration=int(1000 / fps),
+                     loop=0)
+    return Path(path)

@@ -17,13 +17,14 @@ from __future__ import annotations
 import json
 import os
 import re
-import tempfile
 import zipfile
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from ntsmc_gym.atomic import atomic_path
 
 from .config import ALGOS, HYPERPARAMS, algo_class
 from .obs_stats import ObsStats, save_obs_stats
@@ -41,17 +42,6 @@ _SCHEDULE = re.compile(r"^ConstantSchedule\(val=([-+0-9.eE]+|inf)\)$")
 
 
 # ------------------------------------------------------------------ saving
-def _tmp_name(path: Path, suffix: str) -> Path:
-    """A temporary file beside ``path``, with the permissions of a normally created file
-    (``mkstemp`` makes it private)."""
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix, dir=path.parent)
-    os.close(fd)
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(tmp, 0o666 & ~umask)
-    return Path(tmp)
-
-
 def save_replay_buffer(buffer: Any, path: str | os.PathLike) -> Path:
     """Write an SB3 ``ReplayBuffer``'s arrays and position to ``path`` (npz), atomically."""
     path = Path(path)
@@ -61,13 +51,8 @@ def save_replay_buffer(buffer: Any, path: str | os.PathLike) -> Path:
     if getattr(buffer, "next_observations", None) is not None and \
             not getattr(buffer, "optimize_memory_usage", False):
         arrays["next_observations"] = buffer.next_observations
-    tmp = _tmp_name(path, ".npz")
-    try:
-        with open(tmp, "wb") as fh:
-            np.savez(fh, pos=np.int64(buffer.pos), full=np.bool_(buffer.full), **arrays)
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
+    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+        np.savez(fh, pos=np.int64(buffer.pos), full=np.bool_(buffer.full), **arrays)
     return path
 
 
@@ -101,12 +86,8 @@ def save_model(model: Any, path: str | os.PathLike, *, replay_buffer: bool = Fal
         save_obs_stats(vn, obs_stats_path(path))
     if replay_buffer and getattr(model, "replay_buffer", None) is not None:
         save_replay_buffer(model.replay_buffer, replay_buffer_path(path))
-    tmp = _tmp_name(path, ".zip")
-    try:
+    with atomic_path(path) as tmp:
         model.save(str(tmp))
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
     return path
 
 
