@@ -91,6 +91,7 @@ class EpisodeTrace:
     termination: str | None = None
     infos: list[dict] = field(default_factory=list, repr=False)
     frames: list[np.ndarray] = field(default_factory=list, repr=False)
+    torque_limits: np.ndarray | None = None  # (n,) N·m, from the task contract
 
     @property
     def n_steps(self) -> int:
@@ -176,4 +177,5 @@ def rollout(env: gym.Env, predictor: PolicyPredictor, seed: int, *, policy: str 
         s=np.asarray(ss) if ss and len(ss) == len(taus) else None,
         step_us=np.asarray(us), planned_steps=max(int(spec.max_steps), len(taus)),
         terminated=terminated, termination=reason, infos=infos, frames=frames,
+        torque_limits=np.array(spec.torque_limits),
     )

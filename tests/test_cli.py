@@ -74,7 +74,9 @@ def test_compare_end_to_end_with_checkpoint(tmp_path, tiny_checkpoint, capsys):
     # every table row of the report carries the numbers of results.csv
     pd_full = next(r for r in rows[1:] if r[0] == "pd" and r[1] == "full")
     assert f"{float(pd_full[3]):.3g} ± 0" in report
-    for png in ("comparison.png", "full_tracking.png", "nominal_error.png"):
+    assert "Paired tracking-RMSE ratios to nn-ntsmc" in report
+    assert {"terminated", "steps", "chattering_norm", "rmse_steady"} <= set(rows[0])
+    for png in ("comparison.png", "pareto.png", "full_tracking.png", "nominal_error.png"):
         assert (out / png).is_file()
 
 

@@ -17,6 +17,7 @@ MODULES = [
     "ntsmc_gym.wrappers.ukf_observation",
     "ntsmc_gym.apps.jobs",
     "ntsmc_gym.apps.outputs",
+    "ntsmc_gym.apps.evaluation.stats",
     "ntsmc_gym.apps.training.paths",
     "ntsmc_gym.apps.tuning.parameterization",
 ]

@@ -101,7 +101,8 @@ def test_terminated_episode_holds_last_error_to_planned_end():
 # ------------------------------------------------------------------ runner
 def _metrics(task: EpisodeTask) -> dict:
     m, _ = run_task(task)
-    return {k: m[k] for k in METRIC_KEYS}
+    return {k: ("nan" if isinstance(m[k], float) and math.isnan(m[k]) else m[k])
+            for k in METRIC_KEYS}
 
 
 def test_same_seed_same_metrics_and_seed_matters():
@@ -110,15 +111,22 @@ def test_same_seed_same_metrics_and_seed_matters():
     c = _metrics(EpisodeTask("nn-ntsmc", "full", 4, SHORT))
     assert a == b
     assert a != c
-    assert all(math.isfinite(v) for v in a.values())
+    assert a["rmse_steady"] == "nan"  # a 0.2 s episode has no steady window (t >= 1 s)
+    assert a["terminated"] is False and a["steps"] == 100
+    assert all(math.isfinite(v) for k, v in a.items()
+               if k not in ("rmse_steady", "terminated", "steps"))
 
 
 @pytest.mark.slow
 def test_serial_equals_parallel():
     tasks = [EpisodeTask(p, sc, s, SHORT) for p in ("pd", "nn-ntsmc")
              for sc, s in (("noise", 0), ("full", 1))]
-    serial = [{k: m[k] for k in METRIC_KEYS} for m, _ in run_tasks(tasks, workers=1)]
-    parallel = [{k: m[k] for k in METRIC_KEYS} for m, _ in run_tasks(tasks, workers=2)]
+    def clean(m):
+        return {k: ("nan" if isinstance(m[k], float) and math.isnan(m[k]) else m[k])
+                for k in METRIC_KEYS}
+
+    serial = [clean(m) for m, _ in run_tasks(tasks, workers=1)]
+    parallel = [clean(m) for m, _ in run_tasks(tasks, workers=2)]
     assert serial == parallel
 
 
@@ -232,3 +240,48 @@ def test_checkpoint_with_wrong_observer_is_a_clear_error(sb3_checkpoint):
             make_predictor(str(sb3_checkpoint), env)
     finally:
         env.close()
+
+
+# ------------------------------------------------------------------ new metrics and statistics
+def test_normalized_chattering_and_hf_share_by_hand():
+    from ntsmc_gym.apps.evaluation.metrics import chattering_normalized, hf_power_share
+
+    dt = 0.002
+    tau = np.zeros((500, 2))
+    tau[::2, 0] = 10.0  # joint 0 switches 0/10 N·m every step (250 Hz)
+    tau[:, 1] = 5.0 * np.sin(2 * np.pi * 1.0 * np.arange(500) * dt)  # joint 1: smooth 1 Hz
+    lim = np.array([100.0, 50.0])
+    # joint 0: 499 jumps of 10 N·m over 1 s / 100 N·m; joint 1 ~ 4 amplitudes of 5 per second
+    expected = (499 * 10.0 / (100.0 * 500 * dt) + 4 * 5.0 / 50.0) / 2
+    assert chattering_normalized(tau, dt, lim) == pytest.approx(expected, rel=2e-3)
+    assert hf_power_share(tau[:, :1], dt, lim[:1]) > 0.99  # all switching
+    assert hf_power_share(tau[:, 1:], dt, lim[1:]) < 1e-6  # all tracking
+    with pytest.raises(ValueError, match="torque limits"):
+        chattering_normalized(tau, dt, [1.0])
+
+
+def test_window_rmse_and_bias():
+    from ntsmc_gym.apps.evaluation.metrics import estimation_bias, window_rmse
+
+    e = np.concatenate([np.full((500, 1), 0.1), np.full((500, 1), 0.01)])
+    assert window_rmse(e, 0.002, 0.0, 1.0) == pytest.approx(0.1)
+    assert window_rmse(e, 0.002, 1.0) == pytest.approx(0.01)
+    x = np.zeros((10, 2))
+    x_hat = x + np.array([0.02, -0.05])
+    assert estimation_bias(x_hat, x) == pytest.approx(0.05)
+
+
+def test_paired_ratio_detects_a_real_difference_and_not_noise():
+    from ntsmc_gym.apps.evaluation.stats import paired_ratio, summarize
+
+    rng = np.random.default_rng(1)
+    ref = rng.uniform(1.0, 3.0, size=20)  # seeds differ a lot in difficulty
+    better = ref * 0.8 * np.exp(rng.normal(0, 0.02, size=20))
+    same = ref * np.exp(rng.normal(0, 0.02, size=20))
+    r = paired_ratio(better, ref)
+    assert r["hi"] < 1.0 and r["ratio"] == pytest.approx(0.8, rel=0.02) and r["p_wilcoxon"] < 1e-3
+    s = paired_ratio(same, ref)
+    assert s["lo"] < 1.0 < s["hi"]
+    assert paired_ratio(better, ref) == r  # reproducible
+    m, sd, n = summarize([1.0, 2.0, 3.0, float("nan")])
+    assert (m, n) == (2.0, 3) and sd == pytest.approx(1.0)  # sample std, NaN ignored

@@ -13,7 +13,6 @@ the metrics do not depend on the number of workers (only ``step_time_us``, a tim
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -27,6 +26,7 @@ from ntsmc_gym.rollout import make_env as rollout_make_env
 
 from . import metrics as M
 from .predictors import make_predictor
+from .stats import summarize  # noqa: F401 - re-exported for plots and summary
 
 __all__ = [
     "EpisodeTask",
@@ -98,9 +98,19 @@ def episode_metrics(tr: EpisodeTrace, delta: float = M.SETTLING_DELTA) -> dict[s
         "settled": bool(np.isfinite(M.settling_time(e_full, tr.dt, delta, cap=False))),
         "effort": M.control_effort(tr.tau, tr.dt),
         "chattering": M.chattering(tr.tau, tr.dt),
+        "chattering_norm": (M.chattering_normalized(tr.tau, tr.dt, tr.torque_limits)
+                            if tr.torque_limits is not None else float("nan")),
+        "hf_power_share": (M.hf_power_share(tr.tau, tr.dt, tr.torque_limits)
+                           if tr.torque_limits is not None else float("nan")),
+        "rmse_transient": M.window_rmse(e_full, tr.dt, 0.0, M.TRANSIENT_SECONDS),
+        "rmse_steady": M.window_rmse(e_full, tr.dt, M.TRANSIENT_SECONDS),
         "est_rmse_q": (_finite_rmse(tr.q_hat - tr.q) if tr.q_hat is not None
                        else float("nan")),
         "est_rmse_dq": (_finite_rmse(tr.dq_hat - tr.dq) if tr.dq_hat is not None
+                        else float("nan")),
+        "est_bias_q": (M.estimation_bias(tr.q_hat, tr.q) if tr.q_hat is not None
+                       else float("nan")),
+        "est_bias_dq": (M.estimation_bias(tr.dq_hat, tr.dq) if tr.dq_hat is not None
                         else float("nan")),
         "step_time_us": float(np.mean(tr.step_us)),
         "rmse_joint": M.rmse_per_joint(e_full).tolist(),
@@ -142,11 +152,3 @@ def run_tasks(tasks: Sequence[EpisodeTask], workers: int = 1,
     """Run ``tasks`` (results in task order, independent of ``workers``; see
     :func:`ntsmc_gym.apps.jobs.run_jobs`)."""
     return run_jobs(run_task, tasks, workers, progress)
-
-
-def summarize(values: Sequence[float]) -> tuple[float, float, int]:
-    """``(mean, std, n_finite)`` over finite values (population std); NaNs if none."""
-    a = np.asarray([v for v in values if v is not None and math.isfinite(v)], dtype=float)
-    if a.size == 0:
-        return float("nan"), float("nan"), 0
-    return float(a.mean()), float(a.std()), int(a.size)

@@ -18,8 +18,10 @@ from ntsmc_gym.apps.outputs import atomic_write_json, atomic_write_text
 __all__ = ["CSV_COLUMNS", "write_csv", "write_json"]
 
 #: Columns of ``results.csv`` (one row per policy, scenario and seed).
-CSV_COLUMNS = ("policy", "scenario", "seed", "rmse", "max_abs_error", "settling_time", "effort",
-               "chattering", "est_rmse_q", "est_rmse_dq", "step_time_us")
+CSV_COLUMNS = ("policy", "scenario", "seed", "rmse", "rmse_transient", "rmse_steady",
+               "max_abs_error", "settling_time", "effort", "chattering", "chattering_norm",
+               "hf_power_share", "est_rmse_q", "est_rmse_dq", "est_bias_q", "est_bias_dq",
+               "step_time_us", "terminated", "steps")
 
 
 def _fmt_csv(v: Any) -> Any:

@@ -13,7 +13,17 @@ Arrays: ``e`` tracking error ``q - q_ref`` of shape (T, n) in rad, sampled every
 * effort ``Σ_k τ_kᵀ τ_k · dt`` (N²·m²·s).
 * chattering ``Σ_k Σ_j |τ_{k+1,j} − τ_{k,j}| / (K · dt)``: total variation of the torque per
   second of episode, summed over joints (N·m/s).
-* estimation RMSE of q (rad) and dq (rad/s): ``sqrt(mean (x_hat − x)²)`` over time and joints.
+* normalized chattering ``mean_j Σ_k |Δτ_{k,j}| / (τ_max,j · K · dt)``: the same per joint,
+  as a fraction of that joint's torque limit, averaged over joints (1/s), so joints of very
+  different sizes weigh alike.
+* high-frequency torque share: the fraction of the (mean-removed) torque's power above
+  :data:`HF_CUTOFF_HZ` = 20 Hz, all joints pooled after normalizing each by τ_max. The
+  references move below 0.4 Hz and the disturbances below about 3 Hz, so power above 20 Hz is
+  switching, not tracking.
+* windows: RMSE over the transient ``t < 1 s`` (:data:`TRANSIENT_SECONDS`) and the steady
+  part ``t >= 1 s``.
+* estimation RMSE of q (rad) and dq (rad/s): ``sqrt(mean (x_hat − x)²)`` over time and joints;
+  estimation bias: ``max_j |mean_t (x_hat − x)_j|``, the largest per-joint mean error.
 """
 
 from __future__ import annotations
@@ -21,8 +31,14 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = [
+    "HF_CUTOFF_HZ",
     "SETTLING_DELTA",
+    "TRANSIENT_SECONDS",
     "chattering",
+    "chattering_normalized",
+    "estimation_bias",
+    "hf_power_share",
+    "window_rmse",
     "control_effort",
     "max_abs_error",
     "rmse",
@@ -32,6 +48,10 @@ __all__ = [
 
 #: Default settling band, rad.
 SETTLING_DELTA = 0.01
+#: Length of the transient window, s.
+TRANSIENT_SECONDS = 1.0
+#: Frequency above which torque power counts as high-frequency (switching), Hz.
+HF_CUTOFF_HZ = 20.0
 
 
 def _as_2d(name: str, x: np.ndarray) -> np.ndarray:
@@ -98,3 +118,62 @@ def chattering(tau: np.ndarray, dt: float) -> float:
     if a.shape[0] < 2:
         return 0.0
     return float(np.sum(np.abs(np.diff(a, axis=0))) / (a.shape[0] * dt))
+
+
+def _limits(name: str, tau_max: np.ndarray, n: int) -> np.ndarray:
+    lim = np.asarray(tau_max, dtype=float).reshape(-1)
+    if lim.shape != (n,) or not np.all(np.isfinite(lim)) or np.any(lim <= 0):
+        raise ValueError(f"{name} must be {n} positive torque limits (N·m), got {tau_max!r}")
+    return lim
+
+
+def chattering_normalized(tau: np.ndarray, dt: float, tau_max: np.ndarray) -> float:
+    """``mean_j Σ_k |Δτ_{k,j}| / (τ_max,j · K · dt)`` (1/s) for torques (K, n)."""
+    a = _as_2d("tau", tau)
+    dt = _check_dt(dt)
+    lim = _limits("tau_max", tau_max, a.shape[1])
+    if a.shape[0] < 2:
+        return 0.0
+    per_joint = np.sum(np.abs(np.diff(a, axis=0)), axis=0) / (lim * a.shape[0] * dt)
+    return float(np.mean(per_joint))
+
+
+def hf_power_share(tau: np.ndarray, dt: float, tau_max: np.ndarray,
+                   cutoff_hz: float = HF_CUTOFF_HZ) -> float:
+    """Fraction of the mean-removed, τ_max-normalized torque power above ``cutoff_hz``
+    (periodogram, all joints pooled); 0 for a constant torque or fewer than 4 samples."""
+    a = _as_2d("tau", tau)
+    dt = _check_dt(dt)
+    lim = _limits("tau_max", tau_max, a.shape[1])
+    if not (np.isfinite(cutoff_hz) and cutoff_hz > 0):
+        raise ValueError(f"cutoff_hz must be positive, got {cutoff_hz!r}")
+    if a.shape[0] < 4:
+        return 0.0
+    x = a / lim
+    x = x - x.mean(axis=0)
+    power = np.abs(np.fft.rfft(x, axis=0)) ** 2
+    freq = np.fft.rfftfreq(a.shape[0], dt)
+    total = float(power[1:].sum())
+    if total <= 0.0:
+        return 0.0
+    return float(power[freq > cutoff_hz].sum() / total)
+
+
+def window_rmse(e: np.ndarray, dt: float, start_s: float, stop_s: float | None = None) -> float:
+    """RMSE of the samples with ``start_s <= k·dt < stop_s`` (rad); NaN if there are none."""
+    a = _as_2d("e", e)
+    t = np.arange(a.shape[0]) * _check_dt(dt)
+    sel = (t >= start_s - 1e-12) & ((t < stop_s - 1e-12) if stop_s is not None else True)
+    if not np.any(sel):
+        return float("nan")
+    w = a[sel]
+    return float(np.sqrt(np.mean(w * w)))
+
+
+def estimation_bias(x_hat: np.ndarray, x: np.ndarray) -> float:
+    """``max_j |mean_t (x_hat − x)_j|`` for (T, n) arrays; ``inf`` if the estimate is not
+    finite."""
+    d = np.asarray(x_hat, dtype=float) - np.asarray(x, dtype=float)
+    if not np.all(np.isfinite(d)):
+        return float("inf")
+    return float(np.max(np.abs(np.mean(_as_2d("x_hat - x", d), axis=0))))

@@ -21,10 +21,10 @@ import numpy as np  # noqa: E402
 from ntsmc_gym.atomic import atomic_path  # noqa: E402
 from ntsmc_gym.rollout import EpisodeTrace  # noqa: E402
 
-from .episodes import summarize  # noqa: E402
+from .stats import summarize  # noqa: E402
 
-__all__ = ["plot_comparison", "plot_error", "plot_estimation", "plot_torques", "plot_tracking",
-           "save_gif"]
+__all__ = ["plot_comparison", "plot_error", "plot_estimation", "plot_pareto", "plot_torques",
+           "plot_tracking", "save_gif"]
 
 DPI = 80
 
@@ -163,6 +163,38 @@ def plot_comparison(rows: Sequence[Mapping[str, Any]], path: str | os.PathLike,
     fig.tight_layout(rect=(0, 0, 1, 0.95))
     fig.legend(handles, names, loc="upper center", ncol=min(len(policies), 9), fontsize=8,
                bbox_to_anchor=(0.5, 0.965))
+    return _save(fig, path)
+
+
+def plot_pareto(rows: Sequence[Mapping[str, Any]], path: str | os.PathLike,
+                policies: Sequence[str], scenarios: Sequence[str],
+                title: str = "Tracking vs smoothness (mean ± std over seeds)") -> Path:
+    """One panel per scenario: tracking RMSE (rad) against normalized chattering (1/s) per
+    policy, log-log; lower-left is better on both."""
+    fig, axes = plt.subplots(1, len(scenarios), figsize=(3.6 * len(scenarios) + 1, 3.6),
+                             squeeze=False)
+    fig.suptitle(title)
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    markers = "osD^v<>pX*"
+    for ax, sc in zip(axes[0], scenarios, strict=True):
+        for i, pol in enumerate(policies):
+            sel = [r for r in rows if r["policy"] == pol and r["scenario"] == sc]
+            rm, rs, _ = summarize([r["rmse"] for r in sel])
+            cm, cs, _ = summarize([r["chattering_norm"] for r in sel])
+            if not (np.isfinite(rm) and np.isfinite(cm)) or rm <= 0 or cm <= 0:
+                continue
+            ax.errorbar(cm, rm, xerr=cs, yerr=rs, fmt=markers[i % len(markers)],
+                        color=colors[i % len(colors)], label=pol, capsize=2, ms=5)
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_title(sc, fontsize=9)
+        ax.set_xlabel("chattering / τmax (1/s)")
+        ax.grid(True, which="both", alpha=0.3)
+    axes[0, 0].set_ylabel("tracking RMSE (rad)")
+    handles, names = axes[0, 0].get_legend_handles_labels()
+    fig.tight_layout(rect=(0, 0, 1, 0.86))
+    fig.legend(handles, names, loc="upper center", ncol=min(len(policies), 9), fontsize=8,
+               bbox_to_anchor=(0.5, 0.94))
     return _save(fig, path)
 
 

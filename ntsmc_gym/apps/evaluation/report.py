@@ -18,7 +18,7 @@ from typing import Any
 from .episodes import EvalSettings
 from .findings import findings
 from .predictors import BASELINE_DIR, RL_BASELINES
-from .summary import format_table, summary_table
+from .summary import format_table, paired_table, summary_table
 
 __all__ = ["markdown_report"]
 
@@ -58,9 +58,13 @@ def markdown_report(rows: Sequence[Mapping[str, Any]], policies: Sequence[str],
         "noise, disturbances, plant parameters); episode length "
         f"{'the scenario default (4 s)' if secs is None else f'{secs:g} s'}.",
         f"- Settling band δ = {settings.delta:g} rad; metric definitions in "
-        "`ntsmc_gym/evaluation/metrics.py` (effort Σ τᵀτ·Δt, chattering Σ|Δτ| per second "
-        "summed over joints, predict time = `predict` only, mean per step).",
-        "- Values are mean ± std over the seeds (population std). `results.csv` has one row per "
+        "`ntsmc_gym/apps/evaluation/metrics.py` (effort Σ τᵀτ·Δt; chattering Σ|Δτ| per second "
+        "summed over joints; chattering/τmax the same per joint over its torque limit, "
+        "averaged over joints; τ power >20Hz the share of the normalized torque's power above "
+        "20 Hz; RMSE t>=1s the steady window; predict time = `predict` only, mean per step).",
+        "- Values are mean ± sample std over the seeds. Paired comparisons: per-seed RMSE "
+        "ratios to the reference policy, geometric mean with a bootstrap 95 % CI (2000 "
+        "resamples) and the Wilcoxon signed-rank p. `results.csv` has one row per "
         "policy, scenario and seed.",
     ]
     budgets = []
@@ -84,8 +88,12 @@ def markdown_report(rows: Sequence[Mapping[str, Any]], policies: Sequence[str],
     ]
     lines += [f"- {s}" for s in findings(summary, policies, scenarios)]
     lines.append("")
+    reference = "nn-ntsmc" if "nn-ntsmc" in policies else None
     for sc in scenarios:
         lines += [f"## Scenario `{sc}`", "", format_table(summary[sc], policies), ""]
+        if reference is not None and len(policies) > 1:
+            lines += [f"Paired tracking-RMSE ratios to {reference} on `{sc}`:", "",
+                      paired_table(rows, policies, sc, reference), ""]
         for img in images.get(sc, []):
             lines.append(f"![{sc}: {Path(img).stem}]({img})")
         lines.append("")

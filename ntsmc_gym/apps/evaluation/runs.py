@@ -194,10 +194,11 @@ def compare_command(policies: Sequence[str], scenarios: Sequence[str], episodes:
             traces = {m["policy"]: tr for m, tr in res if tr is not None and m["scenario"] == sc}
             images[sc] = _plots_for(traces, staging, f"{sc}_", settings.delta,
                                     f"{sc} (seed {seeds[0]})")
-        from .plots import plot_comparison
+        from .plots import plot_comparison, plot_pareto
 
         plot_comparison(rows, staging / "comparison.png", labels, scenarios)
-        images["_all"] = ["comparison.png"]
+        plot_pareto(rows, staging / "pareto.png", labels, scenarios)
+        images["_all"] = ["comparison.png", "pareto.png"]
         wall = time.perf_counter() - t0
         report = markdown_report(rows, labels, scenarios, settings, seeds, command, wall,
                                  images, workers)

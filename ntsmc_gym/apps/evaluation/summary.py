@@ -8,19 +8,24 @@ from typing import Any
 
 import numpy as np
 
-from .episodes import summarize as _summarize
+from .stats import paired_ratio
+from .stats import summarize as _summarize
 
-__all__ = ["METRICS", "format_table", "pm", "summary_table"]
+__all__ = ["METRICS", "format_table", "paired_table", "pm", "summary_table"]
 
 #: Metric -> (header, unit, format) for tables.
 METRICS = {
     "rmse": ("RMSE", "rad", "{:.3g}"),
+    "rmse_steady": ("RMSE t>=1s", "rad", "{:.3g}"),
     "max_abs_error": ("max abs e", "rad", "{:.3g}"),
     "settling_time": ("settling", "s", "{:.3g}"),
     "effort": ("effort", "N²m²s", "{:.4g}"),
     "chattering": ("chattering", "N·m/s", "{:.4g}"),
+    "chattering_norm": ("chattering/τmax", "1/s", "{:.3g}"),
+    "hf_power_share": ("τ power >20Hz", "", "{:.2g}"),
     "est_rmse_q": ("est. RMSE q", "rad", "{:.3g}"),
     "est_rmse_dq": ("est. RMSE dq", "rad/s", "{:.3g}"),
+    "est_bias_dq": ("est. bias dq", "rad/s", "{:.2g}"),
     "step_time_us": ("predict", "µs", "{:.0f}"),
 }
 
@@ -73,3 +78,32 @@ def format_table(summary: Mapping[str, Mapping[str, Any]], policies: Sequence[st
     return "\n".join(lines)
 
 
+
+
+def paired_table(rows: Sequence[Mapping[str, Any]], policies: Sequence[str], scenario: str,
+                 reference: str, key: str = "rmse") -> str:
+    """Markdown table: each policy's paired ``key`` ratio to ``reference`` on ``scenario``
+    (geometric mean over the shared seeds, bootstrap 95 % CI, Wilcoxon p)."""
+    by = {(r["policy"], r["seed"]): r[key] for r in rows if r["scenario"] == scenario}
+    ref_seeds = sorted(s for p, s in by if p == reference)
+    lines = [f"| policy | {key} / {reference}'s (paired, geometric mean) | 95 % CI | "
+             "Wilcoxon p | seeds | verdict |", "|---|---|---|---|---|---|"]
+    for pol in policies:
+        if pol == reference:
+            continue
+        seeds = [s for s in ref_seeds if (pol, s) in by]
+        res = paired_ratio([by[(pol, s)] for s in seeds], [by[(reference, s)] for s in seeds])
+        if not math.isfinite(res["ratio"]):
+            lines.append(f"| {pol} | n/a | | | {res['n']} | |")
+            continue
+        if math.isfinite(res["lo"]) and res["hi"] < 1.0:
+            verdict = f"better than {reference}"
+        elif math.isfinite(res["lo"]) and res["lo"] > 1.0:
+            verdict = f"worse than {reference}"
+        else:
+            verdict = "not separated"
+        p = "n/a" if not math.isfinite(res["p_wilcoxon"]) else f"{res['p_wilcoxon']:.2g}"
+        ci = ("n/a" if not math.isfinite(res["lo"])
+              else f"[{res['lo']:.3g}, {res['hi']:.3g}]")
+        lines.append(f"| {pol} | {res['ratio']:.3g} | {ci} | {p} | {res['n']} | {verdict} |")
+    return "\n".join(lines)
