@@ -285,3 +285,27 @@ def test_paired_ratio_detects_a_real_difference_and_not_noise():
     assert paired_ratio(better, ref) == r  # reproducible
     m, sd, n = summarize([1.0, 2.0, 3.0, float("nan")])
     assert (m, n) == (2.0, 3) and sd == pytest.approx(1.0)  # sample std, NaN ignored
+
+
+def test_gains_resolution_tuned_default_and_directory(tmp_path):
+    from ntsmc_gym.apps.evaluation.predictors import gains_path, resolve_gains
+    from ntsmc_gym.apps.tuning.gains import save_gains
+
+    assert resolve_gains("pd", "puma560", "windy", "tuned") == ({}, "default")  # no file
+    assert resolve_gains("ppo", "puma560", "full", "tuned") == ({}, "checkpoint")
+    with pytest.raises(ValueError, match="a directory of gains files"):
+        resolve_gains("pd", "puma560", "full", str(tmp_path / "absent"))
+    with pytest.raises(ValueError, match="no gains file for 'pd'"):
+        resolve_gains("pd", "puma560", "full", str(tmp_path))
+    path = gains_path("pd", "puma560", "nominal", tmp_path)
+    save_gains(path, {"policy": "pd", "params": {"omega": 12.0, "zeta": 0.9}, "cost": 0.01,
+                      "seeds": [1000], "scenario": "nominal", "observer": "adaptive",
+                      "robot": "puma560", "budget": 8, "method": "mcss", "optimizer_seed": 0})
+    params, source = resolve_gains("pd", "puma560", "nominal", str(tmp_path))
+    assert params == {"omega": 12.0, "zeta": 0.9} and source == path.name
+    a, _ = run_task(EpisodeTask("pd", "nominal", 0, EvalSettings(episode_seconds=0.2,
+                                                                 gains=str(tmp_path))))
+    b, _ = run_task(EpisodeTask("pd", "nominal", 0, EvalSettings(episode_seconds=0.2,
+                                                                 gains="default")))
+    assert a["gains"] == path.name and b["gains"] == "default"
+    assert a["rmse"] != b["rmse"]  # the file's gains were used

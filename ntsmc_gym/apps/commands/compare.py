@@ -29,6 +29,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="2 episodes of 2 s per cell unless given: a few minutes")
     p.add_argument("--out", default="results/compare",
                    help="output directory (results/compare), replaced whole")
+    p.add_argument("--gains", default="tuned",
+                   help="controller gains: tuned (the shipped tuned files where they exist, "
+                        "else the defaults; default), default, or a directory of gains files "
+                        "<robot>_<scenario>_<policy>.json")
     add_env_arguments(p)
 
 
@@ -45,7 +49,7 @@ def run(args: argparse.Namespace) -> int:
     if workers is None:
         workers = min(2, os.cpu_count() or 1) if args.quick else 1
     settings = user_errors(EvalSettings, robot=args.robot, observer=args.observer,
-                           episode_seconds=seconds,
+                           episode_seconds=seconds, gains=args.gains,
                            **({"delta": args.delta} if args.delta else {}))
     output = user_errors(OutputSet, args.out)  # the path is checked before any work
     user_errors(check_inputs, args.policies, args.scenarios, args.seed, settings)

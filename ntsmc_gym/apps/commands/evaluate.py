@@ -24,6 +24,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="output directory (results/evaluate), replaced whole")
     p.add_argument("--render", action="store_true",
                    help="also write a GIF of the first episode (render_mode='rgb_array')")
+    p.add_argument("--gains", default="tuned",
+                   help="controller gains: tuned (the shipped tuned files where they exist, "
+                        "else the defaults; default), default, or a directory of gains files "
+                        "<robot>_<scenario>_<policy>.json")
     add_env_arguments(p)
 
 
@@ -33,7 +37,7 @@ def run(args: argparse.Namespace) -> int:
     from ntsmc_gym.apps.outputs import OutputSet
 
     settings = user_errors(EvalSettings, robot=args.robot, observer=args.observer,
-                           episode_seconds=args.episode_seconds,
+                           episode_seconds=args.episode_seconds, gains=args.gains,
                            **({"delta": args.delta} if args.delta else {}))
     output = user_errors(OutputSet, args.out)  # the path is checked before any work
     user_errors(check_inputs, [args.policy], [args.scenario], args.seed, settings)

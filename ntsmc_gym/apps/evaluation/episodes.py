@@ -25,7 +25,7 @@ from ntsmc_gym.rollout import EpisodeTrace, rollout
 from ntsmc_gym.rollout import make_env as rollout_make_env
 
 from . import metrics as M
-from .predictors import make_predictor
+from .predictors import make_predictor, resolve_gains
 from .stats import summarize  # noqa: F401 - re-exported for plots and summary
 
 __all__ = [
@@ -49,6 +49,9 @@ class EvalSettings:
         episode_seconds: episode length, s (``None``: the scenario's default).
         delta: settling band, rad.
         env_options: further environment keywords as ``((name, value), ...)``.
+        gains: controller gains, ``"tuned"`` (shipped tuned files where they exist, else the
+            defaults), ``"default"`` or a directory of gains files
+            (:func:`~ntsmc_gym.apps.evaluation.predictors.resolve_gains`).
     """
 
     robot: str = "puma560"
@@ -56,6 +59,7 @@ class EvalSettings:
     episode_seconds: float | None = None
     delta: float = M.SETTLING_DELTA
     env_options: tuple[tuple[str, Any], ...] = ()
+    gains: str = "tuned"
 
     def env_kwargs(self, scenario: str) -> dict[str, Any]:
         kw: dict[str, Any] = dict(robot=self.robot, scenario=scenario, **dict(self.env_options))
@@ -138,12 +142,16 @@ def run_task(task: EpisodeTask) -> tuple[dict[str, Any], EpisodeTrace | None]:
     """Build env + fresh predictor, run the episode, return ``(metrics, trace or None)``."""
     env = make_env(task.scenario, task.settings)
     try:
-        predictor = make_predictor(task.policy, env)
+        params, source = resolve_gains(task.policy, task.settings.robot, task.scenario,
+                                       task.settings.gains)
+        predictor = make_predictor(task.policy, env, params)
         label = task.label or task.policy
         tr = rollout(env, predictor, task.seed, policy=label, scenario=task.scenario)
     finally:
         env.close()
-    return episode_metrics(tr, task.settings.delta), (tr if task.keep_trace else None)
+    metrics = episode_metrics(tr, task.settings.delta)
+    metrics["gains"] = source
+    return metrics, (tr if task.keep_trace else None)
 
 
 def run_tasks(tasks: Sequence[EpisodeTask], workers: int = 1,

@@ -21,7 +21,7 @@ __all__ = ["CSV_COLUMNS", "write_csv", "write_json"]
 CSV_COLUMNS = ("policy", "scenario", "seed", "rmse", "rmse_transient", "rmse_steady",
                "max_abs_error", "settling_time", "effort", "chattering", "chattering_norm",
                "hf_power_share", "est_rmse_q", "est_rmse_dq", "est_bias_q", "est_bias_dq",
-               "step_time_us", "terminated", "steps")
+               "step_time_us", "terminated", "steps", "gains")
 
 
 def _fmt_csv(v: Any) -> Any:

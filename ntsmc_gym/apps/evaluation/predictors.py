@@ -25,6 +25,7 @@ from ntsmc_gym import PACKAGE_DIR
 
 __all__ = [
     "BASELINE_DIR",
+    "GAINS_DIR",
     "RL_BASELINES",
     "SB3Predictor",
     "baseline_checkpoint",
@@ -32,6 +33,8 @@ __all__ = [
     "controller_names",
     "describe_policy",
     "detect_algo",
+    "gains_path",
+    "resolve_gains",
     "validate_policy_name",
 ]
 
@@ -155,13 +158,64 @@ def validate_policy_name(name: str) -> str:
                      f"{controller_names() + list(RL_BASELINES)} or an SB3 checkpoint .zip")
 
 
-def make_predictor(name: str, env: Any) -> Any:
-    """Build the predictor for ``name`` on ``env`` (see the module docstring)."""
+#: directory of the shipped tuned gains, ``<robot>_<scenario>_<policy>.json``
+GAINS_DIR = PACKAGE_DIR / "gains"
+
+
+def gains_path(policy: str, robot: str, scenario: str,
+               directory: str | os.PathLike = GAINS_DIR) -> Path:
+    """Where the tuned gains of ``policy`` for ``robot`` × ``scenario`` live (may not exist)."""
+    return Path(directory) / f"{Path(str(robot)).stem}_{scenario}_{policy}.json"
+
+
+def resolve_gains(policy: str, robot: str, scenario: str, gains: str = "tuned"
+                  ) -> tuple[dict[str, Any], str]:
+    """The gains a controller runs with, and where they came from.
+
+    Args:
+        gains: ``"default"`` (the config dataclass defaults), ``"tuned"`` (the shipped file of
+            :func:`gains_path` where it exists, else the defaults) or a directory holding
+            such files (a missing file is an error there).
+
+    Returns:
+        ``(params, source)``: keyword gains for ``make_policy`` and ``"default"`` or the
+        file's name. RL checkpoints always give ``({}, "checkpoint")``.
+
+    Raises:
+        ValueError: an unusable file (named), or a missing one in a given directory.
+    """
+    if validate_policy_name(policy) != "controller":
+        return {}, "checkpoint"
+    if gains == "default":
+        return {}, "default"
+    from ntsmc_gym.apps.tuning.gains import load_gains
+
+    directory = GAINS_DIR if gains == "tuned" else Path(gains)
+    if gains != "tuned" and not directory.is_dir():
+        raise ValueError(f"gains must be 'default', 'tuned' or a directory of gains files, "
+                         f"got {gains!r}")
+    path = gains_path(policy, robot, scenario, directory)
+    if not path.is_file():
+        if gains == "tuned":
+            return {}, "default"
+        raise ValueError(f"no gains file for {policy!r} on {robot!r}/{scenario!r}: expected "
+                         f"{str(path)!r}")
+    name, params = load_gains(path)
+    if name != policy:
+        raise ValueError(f"{str(path)!r} holds gains of {name!r}, not {policy!r}")
+    return dict(params), path.name
+
+
+def make_predictor(name: str, env: Any, params: dict[str, Any] | None = None) -> Any:
+    """Build the predictor for ``name`` on ``env`` (see the module docstring); ``params``
+    are a controller's gains (fields of its config dataclass)."""
     kind = validate_policy_name(name)
     if kind == "controller":
         from ntsmc_gym.policies import make_policy
 
-        return make_policy(name, env)
+        return make_policy(name, env, **(params or {}))
+    if params:
+        raise ValueError(f"{name!r} is an RL checkpoint: it takes no gains")
     path = baseline_checkpoint(name) if name in RL_BASELINES else Path(name)
     return SB3Predictor(path, obs_dim=int(env.observation_space.shape[0]))
 

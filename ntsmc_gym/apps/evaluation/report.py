@@ -67,6 +67,15 @@ def markdown_report(rows: Sequence[Mapping[str, Any]], policies: Sequence[str],
         "resamples) and the Wilcoxon signed-rank p. `results.csv` has one row per "
         "policy, scenario and seed.",
     ]
+    used: dict[str, set[str]] = {}
+    for r in rows:
+        used.setdefault(r["policy"], set()).add(str(r.get("gains", "default")))
+    tuned = {p: sorted(s - {"default", "checkpoint"}) for p, s in used.items()}
+    lines.append(f"- Controller gains (`--gains {settings.gains}`): "
+                 + "; ".join(f"{p} " + (", ".join(f"`{f}`" for f in tuned[p]) if tuned.get(p)
+                                        else "defaults")
+                             for p in policies if "checkpoint" not in used.get(p, set()))
+                 + ".")
     budgets = []
     for p in policies:
         rec = BASELINE_DIR / p / "train_config.json"

@@ -21,7 +21,7 @@ from ntsmc_gym.spec import task_spec
 
 from .episodes import EpisodeTask, EvalSettings, make_env, run_tasks
 from .files import write_csv, write_json
-from .predictors import describe_policy, make_predictor, validate_policy_name
+from .predictors import describe_policy, make_predictor, resolve_gains, validate_policy_name
 from .report import markdown_report
 from .summary import METRICS, format_table, summary_table
 
@@ -93,9 +93,10 @@ def check_inputs(policies: Sequence[str], scenarios: Sequence[str], seed: int,
     for i, sc in enumerate(dict.fromkeys(scenarios)):
         env = make_env(sc, settings)
         try:
-            if i == 0:  # the observation is the same in every scenario
-                for p in policies:
-                    make_predictor(p, env)
+            for p in policies:
+                params, _ = resolve_gains(p, settings.robot, sc, settings.gains)
+                if i == 0 or params:  # the observation is the same in every scenario
+                    make_predictor(p, env, params)
         finally:
             env.close()
 
@@ -103,6 +104,7 @@ def check_inputs(policies: Sequence[str], scenarios: Sequence[str], seed: int,
 def _settings_dict(settings: EvalSettings) -> dict[str, Any]:
     return {"robot": settings.robot, "observer": settings.observer,
             "episode_seconds": settings.episode_seconds, "delta": settings.delta,
+            "gains": settings.gains,
             "env_options": dict(settings.env_options)}
 
 
