@@ -30,15 +30,19 @@ from ntsmc_gym.rollout import make_env, rollout
 TINY = dict(scenario="full", observer="adaptive", seeds=(1000,), episode_seconds=0.3)
 
 
-def independent_cost(policy: str, params: dict, seeds=(1000,), seconds=0.3) -> float:
-    """Mean tracking RMSE recomputed from scratch (fresh env, plain rollout)."""
+def independent_cost(policy: str, params: dict, seeds=(1000,), seconds=0.3,
+                     weight: float = 1e-4) -> float:
+    """Mean of RMSE + λ·chattering/τmax recomputed from scratch (fresh env, plain rollout,
+    the metric written out by hand)."""
     env = make_env("puma560", "full", "adaptive", episode_seconds=seconds)
     try:
         costs = []
         for seed in seeds:
             tr = rollout(env, make_policy(policy, env, **params), seed)
             assert not tr.terminated
-            costs.append(float(np.sqrt(np.mean((tr.q - tr.q_ref) ** 2))))
+            rough = np.mean(np.abs(np.diff(tr.tau, axis=0)).sum(axis=0)
+                            / (tr.torque_limits * tr.tau.shape[0] * tr.dt))
+            costs.append(float(np.sqrt(np.mean((tr.q - tr.q_ref) ** 2))) + weight * rough)
     finally:
         env.close()
     return float(np.mean(costs))
@@ -169,7 +173,8 @@ def test_tune_policy_command(tmp_path, capsys) -> None:
                   "0.2", "--method", "css", "--out", str(out), "--no-progress"])
     assert cmd.run(args) == 0
     printed = capsys.readouterr().out
-    assert "tracking RMSE" in printed and f"wrote {out}" in printed
+    assert "RMSE + λ·chattering/τmax" in printed and f"wrote {out}" in printed
+    assert read_gains(out)["chattering_weight"] == 1e-4
     data = read_gains(out)
     assert data["policy"] == "pd" and data["method"] == "css" and data["nfev"] == 4
     assert set(data["params"]) == {"omega", "zeta"}

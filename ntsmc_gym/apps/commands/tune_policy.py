@@ -42,6 +42,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="optimizer (mcss)")
     parser.add_argument("--optimizer-seed", type=nonnegative_int, default=0,
                         help="optimizer seed (0)")
+    parser.add_argument("--chattering-weight", type=float, default=None,
+                        help="λ of the cost RMSE + λ·chattering/τmax, rad·s (1e-4)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -58,7 +60,9 @@ def run(args: argparse.Namespace) -> int:
         PolicyTuningConfig, policy=args.policy, scenario=args.scenario,
         observer=args.observer, budget=args.budget, seeds=flatten_seeds(args.seeds),
         robot=args.robot, episode_seconds=args.episode_seconds, method=args.method,
-        optimizer_seed=args.optimizer_seed)
+        optimizer_seed=args.optimizer_seed,
+        **({} if args.chattering_weight is None
+           else {"chattering_weight": args.chattering_weight}))
     if not args.out:
         raise UserError("--out must name a file")
     user_errors(check_output_path, args.out, kind="file")
@@ -66,7 +70,7 @@ def run(args: argparse.Namespace) -> int:
     res = tune_policy(config, workers=args.workers, progress=not args.no_progress,
                       out=args.out)
     print(f"{config.policy} on {config.scenario} ({config.observer}), seeds "
-          f"{list(config.seeds)}: tracking RMSE {res.cost:.6g} rad after "
+          f"{list(config.seeds)}: cost (RMSE + λ·chattering/τmax) {res.cost:.6g} rad after "
           f"{res.optimizer.nfev} evaluations (defaults {res.default_cost:.6g} rad)")
     if res.source == "defaults":
         print("  no candidate beat the defaults: the defaults are kept")

@@ -55,7 +55,7 @@ REQUIRED_KEYS: dict[str, str] = {
 OPTIONAL_KEYS: dict[str, str] = {
     "episode_seconds": _NUMBER, "nfev": _INT, "n_agents": _INT, "default_cost": _NUMBER,
     "source": _STR, "search_space": _OBJECT, "env_overrides": _OBJECT, "history": _LIST,
-    "improved": _BOOL,
+    "improved": _BOOL, "chattering_weight": _NUMBER,
 }
 
 

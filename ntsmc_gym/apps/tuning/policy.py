@@ -15,10 +15,16 @@ the config's default. Units as in :mod:`ntsmc_gym.policies` (e = q − q_d in ra
                         0.1-100 rad/s² (tanh term), ``gain`` 1e3-1e8 (learning rate Γ), log
 ======================  ==================================================================
 
-Cost of a candidate: the mean over the training seeds of the episode's tracking RMSE
-``sqrt(mean_{t,j} (q − q_ref)²)`` (rad, :func:`ntsmc_gym.apps.evaluation.metrics.rmse`) from
-:func:`ntsmc_gym.rollout.rollout` with the chosen observer; a terminated episode (joint limit,
-non-finite state, non-finite torque) costs :data:`FAILED_EPISODE_COST`. The defaults are
+Cost of a candidate: the mean over the training seeds of
+``RMSE + λ · chattering/τmax`` — the episode's tracking RMSE ``sqrt(mean_{t,j} (q − q_ref)²)``
+(rad, :func:`ntsmc_gym.apps.evaluation.metrics.rmse`) plus λ times its normalized chattering
+(1/s, :func:`ntsmc_gym.apps.evaluation.metrics.chattering_normalized`), from
+:func:`ntsmc_gym.rollout.rollout` with the chosen observer. λ = :data:`CHATTERING_WEIGHT` =
+1e-4 rad·s: a torque that sweeps 10 times its joint's limit per second (averaged over joints)
+costs as much as 1 mrad of tracking error, so tracking dominates until the torque becomes
+violently rough (a tracking-only cost drives ``ctc`` to its 100 rad/s bound at 3.8× the
+default's chattering). A terminated episode (joint limit, non-finite state, non-finite
+torque) costs :data:`FAILED_EPISODE_COST`. The defaults are
 scored first on the same seeds; if no candidate beats them the defaults are kept (the file
 says ``"source": "defaults"``), so the tuned gains are never worse on the training seeds.
 Evaluate the result on *other* seeds (``ntsmc-gym evaluate`` starts at seed 0; the default
@@ -50,6 +56,8 @@ __all__ = ["FAILED_EPISODE_COST", "SEARCH_SPACES", "GainRange", "PolicyTuneResul
 
 #: cost of a terminated episode, rad (above any RMSE an arm inside its joint limits can have)
 FAILED_EPISODE_COST = 100.0
+#: λ of the cost ``RMSE + λ · chattering/τmax``, rad·s (module docstring)
+CHATTERING_WEIGHT = 1e-4
 
 
 @dataclass(frozen=True)
@@ -119,6 +127,7 @@ class PolicyTuningConfig:
         method: ``"mcss"`` or ``"css"``. optimizer_seed: its seed.
         n_agents: population size (``None``: :func:`~.search.default_agents`).
         env_overrides: further ``ArmTrackingConfig`` fields.
+        chattering_weight: λ of the cost, rad·s (>= 0; 0 scores tracking only).
     """
 
     policy: str = "ctc"
@@ -132,6 +141,7 @@ class PolicyTuningConfig:
     optimizer_seed: int = 0
     n_agents: int | None = None
     env_overrides: Mapping[str, Any] = field(default_factory=dict)
+    chattering_weight: float = CHATTERING_WEIGHT
 
     def __post_init__(self) -> None:
         _space(self.policy)
@@ -146,6 +156,11 @@ class PolicyTuningConfig:
         if isinstance(self.observer, os.PathLike):
             object.__setattr__(self, "observer", os.fspath(self.observer))
         check_method(self.method)
+        w = self.chattering_weight
+        if isinstance(w, bool) or not isinstance(w, int | float) or not (math.isfinite(w)
+                                                                         and w >= 0):
+            raise ValueError(f"chattering_weight must be a finite number >= 0 (rad·s), "
+                             f"got {w!r}")
         for key in ("scenario", "observer", "robot"):
             if not isinstance(getattr(self, key), str) or not getattr(self, key):
                 raise ValueError(f"{key} must be a non-empty string, got "
@@ -162,7 +177,8 @@ def _release_env() -> None:
 
 
 class PolicyTuningCost:
-    """Picklable cost: decision vector (d,) -> mean tracking RMSE over the seeds, rad."""
+    """Picklable cost: decision vector (d,) -> mean of ``RMSE + λ·chattering/τmax`` over the
+    seeds (rad)."""
 
     def __init__(self, config: PolicyTuningConfig) -> None:
         self.config = config
@@ -194,8 +210,8 @@ class PolicyTuningCost:
         return _ENV_CACHE[key]
 
     def episode_costs(self, params: Mapping[str, Any]) -> list[float]:
-        """Tracking RMSE (rad) of each training seed with these gains."""
-        from ntsmc_gym.apps.evaluation.metrics import rmse
+        """``RMSE + λ·chattering/τmax`` (rad) of each training seed with these gains."""
+        from ntsmc_gym.apps.evaluation.metrics import chattering_normalized, rmse
         from ntsmc_gym.policies import make_policy
         from ntsmc_gym.rollout import rollout
 
@@ -211,7 +227,12 @@ class PolicyTuningCost:
                 continue
             e = trace.q - trace.q_ref
             ok = not trace.terminated and bool(np.all(np.isfinite(e)))
-            out.append(min(rmse(e), FAILED_EPISODE_COST) if ok else FAILED_EPISODE_COST)
+            if not ok:
+                out.append(FAILED_EPISODE_COST)
+                continue
+            rough = chattering_normalized(trace.tau, trace.dt, trace.torque_limits)
+            out.append(min(rmse(e) + self.config.chattering_weight * rough,
+                           FAILED_EPISODE_COST))
         return out
 
     def evaluate(self, params: Mapping[str, Any]) -> float:
@@ -295,6 +316,7 @@ def tune_policy(config: PolicyTuningConfig | None = None, *, workers: int = 1,
             "scenario": c.scenario, "observer": c.observer, "robot": c.robot,
             "budget": c.budget, "method": c.method, "optimizer_seed": c.optimizer_seed,
             "episode_seconds": c.episode_seconds, "nfev": int(res.nfev),
+            "chattering_weight": float(c.chattering_weight),
             "n_agents": int(c.n_agents), "default_cost": default_cost, "source": source,
             "improved": bool(best < default_cost), "history": list(res.history),
             "search_space": {g.field: {"low": g.low, "high": g.high, "log": g.log}
