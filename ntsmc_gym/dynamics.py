@@ -1,7 +1,8 @@
 """The designer's rigid-body model of the arm (Pinocchio), batched along a leading axis.
 
-This is what a control engineer has: the URDF's nominal kinematics and inertias, no payload,
-no friction, no disturbance. Controllers and observers get it from
+This is what a control engineer has: the URDF's nominal kinematics and inertias and the
+motors' reflected rotor inertia (``armature``, the robot's ``J_a``), no payload, no friction,
+no disturbance. Controllers and observers get it from
 ``task_spec(env).nominal_model()``; they never see the plant's true parameters.
 
 Every method accepts one vector of shape (n,) or a batch of shape (B, n) and returns arrays
@@ -15,7 +16,8 @@ import pinocchio as pin
 
 
 class NominalModel:
-    """Rigid-body dynamics ``M(q) q̈ + C(q, q̇) q̇ + G(q) = τ`` of a fixed-base arm.
+    """Rigid-body dynamics ``(M(q) + diag(J_a)) q̈ + C(q, q̇) q̇ + G(q) = τ`` of a fixed-base arm
+    (``J_a`` the rotor inertia, ``armature``; ``mass_matrix`` returns ``M + diag(J_a)``).
 
     Args:
         urdf_path: URDF file (the same the plant loads, before scenario changes).

@@ -25,6 +25,7 @@ from ntsmc_gym.envs.scenarios import (
     ArmTrackingConfig,
     scenario_table_markdown,
 )
+from ntsmc_gym.robots import ASSET_DIR
 from ntsmc_gym.spec import task_spec
 
 DEFAULTS = ArmTrackingConfig().flat()
@@ -227,7 +228,7 @@ def test_scalar_noise_std_is_a_fixed_level(make_env):
     (dict(trajectory="multisine", traj_frequency=100.0), ["traj_frequency", "traj_components"]),
     (dict(traj_segment_seconds=0.001), ["traj_segment_seconds", "control_freq"]),
     (dict(dist_sine_freq=600.0), ["dist_sine_freq", "physics_freq"]),
-    (dict(robot="ur5", armature=True), ["armature", "ur5"]),
+    (dict(robot=str(ASSET_DIR / "ur5.urdf"), armature=True), ["armature", "built-in"]),
 ])
 def test_inconsistent_knobs_raise_naming_them(kwargs, names):
     with pytest.raises(ValueError) as exc:

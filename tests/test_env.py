@@ -88,7 +88,10 @@ def test_nominal_model_matches_plant(make_env, robot, armature):
     spec = task_spec(env)
     model = spec.nominal_model()
     # PyBullet's own view of the published URDF, in a client of the test's (the plant's
-    # dynamics are compared through the environment's steps below).
+    # dynamics are compared through the environment's steps below). The URDF carries the
+    # links only; the rotor inertia is the spec's diagonal term (model.armature).
+    arm = np.diag(env.unwrapped.robot.armature)
+    assert (np.any(arm > 0)) == (armature is not False)
     client = pb.connect(pb.DIRECT)
     try:
         pb.setGravity(0.0, 0.0, -9.81, physicsClientId=client)
@@ -101,15 +104,15 @@ def test_nominal_model_matches_plant(make_env, robot, armature):
             m_pb = np.array(pb.calculateMassMatrix(body, q.tolist(), physicsClientId=client))
             h_pb = np.array(pb.calculateInverseDynamics(
                 body, q.tolist(), dq.tolist(), [0.0] * 6, physicsClientId=client))
-            np.testing.assert_allclose(model.mass_matrix(q), m_pb, rtol=0, atol=1e-9)
+            np.testing.assert_allclose(model.mass_matrix(q), m_pb + arm, rtol=0, atol=1e-9)
             np.testing.assert_allclose(model.bias(q, dq), h_pb, rtol=0, atol=1e-9)
     finally:
         pb.disconnect(physicsClientId=client)
     # One control step of the plant equals one nominal step (2 physics substeps).
     q0, dq0 = info["q"], info["dq"]
-    # Small torques: the PUMA wrist without armature is so light (4e-5 kg·m²) that larger ones
-    # hit PyBullet's joint-velocity clamp (100 rad/s) within one step.
-    action = rng.uniform(-0.02, 0.02, 6)
+    # Small torques without rotor inertia: the PUMA wrist is then so light (4e-5 kg·m²) that
+    # larger ones hit PyBullet's joint-velocity clamp (100 rad/s) within one step.
+    action = rng.uniform(-0.02, 0.02, 6) if armature is False else rng.uniform(-0.3, 0.3, 6)
     _, _, _, _, info = env.step(action)
     np.testing.assert_array_equal(info["tau"], action * spec.torque_limits)
     q1, dq1 = model.step(q0, dq0, info["tau"], spec.control_dt)
@@ -155,12 +158,13 @@ def test_gravity_compensation_holds_the_arm(make_env):
 
 
 def test_gravity_torques_match_the_literature():
-    # Corke's Robotics Toolbox, p560.gravload(qn) = [0, 31.6399, 6.0351, 0, 0.0283, 0] N·m.
+    # Corke's Robotics Toolbox, p560.gravload(qn) = [0, 31.63988, 6.03514, 0, 0.02825, 0] N·m
+    # (20 configurations, mass matrix too: tests/test_robots.py).
     from ntsmc_gym.dynamics import NominalModel
 
     spec = load_robot("puma560")
-    g = NominalModel(spec.urdf_path).gravity(spec.home)
-    np.testing.assert_allclose(g, [0, 31.6399, 6.0351, 0, 0.0283, 0], atol=0.02)
+    g = NominalModel(spec.urdf_path, armature=spec.armature).gravity(spec.home)
+    np.testing.assert_allclose(g, [0, 31.63988, 6.03514, 0, 0.02825, 0], atol=1e-3)
 
 
 @pytest.mark.parametrize(

@@ -32,7 +32,8 @@ from ntsmc_gym.apps.evaluation import (
 from ntsmc_gym.rollout import EpisodeTrace, rollout
 
 SHORT = EvalSettings(episode_seconds=0.2)
-METRIC_KEYS = [c for c in CSV_COLUMNS if c not in ("policy", "scenario", "seed", "step_time_us")]
+METRIC_KEYS = [c for c in CSV_COLUMNS
+               if c not in ("policy", "scenario", "seed", "step_time_us", "gains")]
 
 
 # ------------------------------------------------------------------ metrics by hand

@@ -1,7 +1,8 @@
 """``ntsmc_gym/ArmTracking-v0``: joint-space trajectory tracking by a torque-controlled arm.
 
 The plant is PyBullet stepping the true robot (URDF plus the scenario's payload, mass scaling,
-friction and disturbances). The controller sees noisy joint measurements only.
+friction and disturbances), made to integrate the rotor inertia exactly
+(:mod:`ntsmc_gym.envs.plant`). The controller sees noisy joint measurements only.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from gymnasium import spaces
 from ntsmc_gym.dynamics import NominalModel
 from ntsmc_gym.envs.disturbances import JointDisturbance
 from ntsmc_gym.envs.noise import MeasurementNoise
+from ntsmc_gym.envs.plant import ArmPlant
 from ntsmc_gym.envs.scenarios import ArmTrackingConfig
 from ntsmc_gym.envs.trajectories import make_reference, sample_reference
 from ntsmc_gym.robots import RobotSpec, load_robot
@@ -47,9 +49,17 @@ class ArmTrackingEnv(gym.Env):
     ``episode_seconds``.
 
     ## Info (truth, for analysis only: policies must not read it)
-    ``t`` (s), ``q``, ``dq`` (true state), ``q_ref``, ``tau`` (applied N·m), ``tau_dist``
-    (joint disturbance N·m, last physics step), ``noise_std`` (current position-noise std per
-    joint, rad), ``velocity_noise_std``, ``payload_mass``, ``link_mass_scale``.
+    ``t`` (s), ``q``, ``dq`` (true state), ``q_ref``, ``dq_ref``, ``tau`` (applied command
+    N·m), ``tau_dist`` (joint disturbance N·m, last physics step), ``noise_std`` (current
+    position-noise std per joint, rad), ``velocity_noise_std``, ``payload_mass``,
+    ``link_mass_scale``. The plant itself (:class:`~ntsmc_gym.envs.plant.ArmPlant`: the
+    PyBullet body and the Pinocchio copy of the true arm) is the attribute ``plant``, truth
+    as well.
+
+    ## Dynamics
+    ``(M(q) + diag(J_a)) q̈ + C(q, q̇) q̇ + G(q) = τ`` with the rotor inertia ``J_a``
+    (``robot.armature``), integrated exactly by PyBullet (:mod:`ntsmc_gym.envs.plant`); the
+    nominal model (``task_spec.nominal_model()``) has the same ``J_a``.
 
     ## Arguments
     ``scenario`` (``nominal``, ``noise``, ``disturbance``, ``mismatch``, ``full``) and any knob
@@ -121,13 +131,7 @@ class ArmTrackingEnv(gym.Env):
         self._tau_max = self.robot.torque_limits.astype(float)
         self._lo = self.robot.joint_limits[:, 0]
         self._hi = self.robot.joint_limits[:, 1]
-        self._viscous = mismatch.viscous_friction * self._tau_max
-        self._has_viscous = bool(self._viscous.any())
-        self._coulomb = mismatch.coulomb_friction * self._tau_max
-        self._ee_force = np.asarray(self._dist_cfg.ee_force, dtype=float)
-        self._ee_force_time = self._dist_cfg.ee_force_time
-        self._has_ee_force = bool(np.any(self._ee_force != 0.0))
-        self._zero = np.zeros(n)
+        arm = self.robot.armature
         #: the published task contract (:mod:`ntsmc_gym.spec`); wrappers update its layout
         self.task_spec = ArmTaskSpec(
             robot=self.robot.name, urdf_path=self.robot.urdf_path, n_joints=n,
@@ -135,7 +139,9 @@ class ArmTrackingEnv(gym.Env):
             control_dt=self.control_dt, physics_dt=self.physics_dt, max_steps=self.max_steps,
             torque_limits=self._tau_max, joint_limits=self.robot.joint_limits,
             home=self.robot.home,
-            model_factory=NominalModelFactory(self.robot.urdf_path, self.physics_dt),
+            model_factory=NominalModelFactory(
+                self.robot.urdf_path, self.physics_dt,
+                armature=tuple(float(x) for x in arm) if np.any(arm > 0) else None),
         )
 
         self._client = -1
@@ -147,9 +153,16 @@ class ArmTrackingEnv(gym.Env):
         self._client = pb.connect(pb.GUI if render_mode == "human" else pb.DIRECT)
         if self._client < 0:
             raise RuntimeError("could not connect to PyBullet")
-        self._body = -1
-        self._joint_ids: list[int] = []
-        self._tool_id = -1
+        #: the PyBullet body and its exact step (truth: for analysis and tests only)
+        self.plant = ArmPlant(
+            self._client, self.robot, self.physics_dt,
+            viscous=mismatch.viscous_friction * self._tau_max,
+            coulomb=mismatch.coulomb_friction * self._tau_max,
+            ee_force=np.asarray(self._dist_cfg.ee_force, dtype=float),
+            ee_force_time=self._dist_cfg.ee_force_time)
+        self._dist_active = self._dist_cfg.active
+        self._obs_dim = int(self.observation_space.shape[0])
+        self._measure_velocity = bool(config.measure_velocity)
         self._episode_ready = False
         self.np_random  # noqa: B018 - create the default generator
 
@@ -170,42 +183,9 @@ class ArmTrackingEnv(gym.Env):
         pb.setTimeStep(self.physics_dt, physicsClientId=c)
         pb.setPhysicsEngineParameter(numSubSteps=0, deterministicOverlappingPairs=1,
                                      physicsClientId=c)
-        self._body = pb.loadURDF(
-            self.robot.urdf_path,
-            useFixedBase=True,
-            flags=pb.URDF_USE_INERTIA_FROM_FILE,
-            physicsClientId=c,
-        )
-        by_name = {}
-        for j in range(pb.getNumJoints(self._body, physicsClientId=c)):
-            info = pb.getJointInfo(self._body, j, physicsClientId=c)
-            by_name[info[1].decode()] = j
-            if info[12].decode() == self.robot.tool_link:
-                self._tool_id = j
-        self._joint_ids = [by_name[name] for name in self.robot.joint_names]
-        for link in range(-1, pb.getNumJoints(self._body, physicsClientId=c)):
-            pb.changeDynamics(self._body, link, linearDamping=0.0, angularDamping=0.0,
-                              jointDamping=0.0, physicsClientId=c)
         # Plant-only mismatch: mass scaling and payload, drawn per episode.
         self._mass_scale = float(rng.uniform(*self.config.mismatch.link_mass_scale))
-        if self._mass_scale != 1.0:
-            for link in self._joint_ids:
-                mass, _, inertia = pb.getDynamicsInfo(self._body, link, physicsClientId=c)[:3]
-                pb.changeDynamics(self._body, link, mass=mass * self._mass_scale,
-                                  localInertiaDiagonal=[i * self._mass_scale for i in inertia],
-                                  physicsClientId=c)
-        if self._payload_mass > 0.0 and self._tool_id >= 0:
-            m = self._payload_mass
-            i_sphere = 0.4 * m * 0.04**2  # solid sphere of radius 4 cm
-            pb.changeDynamics(self._body, self._tool_id, mass=m,
-                              localInertiaDiagonal=[i_sphere] * 3, physicsClientId=c)
-        # Default velocity motors off; Coulomb friction as a velocity motor with target 0 and
-        # the friction torque as its force bound (stiction without a stiff explicit law).
-        pb.setJointMotorControlArray(
-            self._body, self._joint_ids, pb.VELOCITY_CONTROL,
-            targetVelocities=[0.0] * self.n_joints, forces=self._coulomb.tolist(),
-            physicsClientId=c,
-        )
+        self.plant.build(self._mass_scale, self._payload_mass)
 
     # ------------------------------------------------------------------ precomputed signals
     # Reference, measurement noise and disturbances do not depend on the actions, so they are
@@ -216,6 +196,9 @@ class ArmTrackingEnv(gym.Env):
     def _fill_control_block(self, k0: int) -> None:
         times = (k0 + np.arange(self._BLOCK)) * self.control_dt
         self._ref = sample_reference(self._reference, times)
+        self._q_ref, self._dq_ref = self._ref[0], self._ref[1]
+        # The observation's reference part, (BLOCK, 3n) float32, copied in one assignment.
+        self._obs_ref = np.concatenate(self._ref, axis=1).astype(np.float32)
         self._zq_noise, self._zq_std = self._noise.position_block(times)
         if self.config.measure_velocity:
             self._zdq_noise, self._zdq_std = self._noise.velocity_block(times)
@@ -247,10 +230,9 @@ class ArmTrackingEnv(gym.Env):
         q_d, dq_d = self._ref[0][0], self._ref[1][0]
         signs = rng_traj.choice([-1.0, 1.0], size=self.n_joints)
         q0 = np.clip(q_d + signs * self._initial_error, self._lo + 1e-3, self._hi - 1e-3)
-        for jid, qi, vi in zip(self._joint_ids, q0, dq_d, strict=True):
-            pb.resetJointState(self._body, jid, float(qi), float(vi), physicsClientId=self._client)
-        self._q = q0.astype(float)
-        self._dq = np.array(dq_d, dtype=float)
+        self.plant.reset_state(q0, dq_d)
+        self._q = self.plant.q
+        self._dq = self.plant.dq
         self._steps = 0
         self._pstep = 0
         self._tau = np.zeros(self.n_joints)
@@ -265,46 +247,41 @@ class ArmTrackingEnv(gym.Env):
         a = np.asarray(action, dtype=float)
         if a.shape != (self.n_joints,):
             raise ValueError(f"action must have shape ({self.n_joints},), got {a.shape}")
-        if not math.isfinite(float(a @ a)) and not np.isfinite(a).all():
+        aa = float(a @ a)
+        if not math.isfinite(aa) and not np.isfinite(a).all():
             raise ValueError(f"action must be finite, got {a.tolist()}")
-        a = np.minimum(np.maximum(a, -1.0), 1.0)
+        if aa > 1.0:  # a·a <= 1 implies |a_i| <= 1: nothing to clip
+            a = np.minimum(np.maximum(a, -1.0), 1.0)
+            aa = float(a @ a)
         tau_cmd = a * self._tau_max
-        c, body, ids = self._client, self._body, self._joint_ids
-        viscous = self._viscous if self._has_viscous else None
-        ee_force = self._has_ee_force
-        torque_mode = pb.TORQUE_CONTROL
+        plant, dt = self.plant, self.physics_dt
+        tau_d = None
         for _ in range(self.substeps):
-            j = self._pstep - self._pblock
-            if j >= self._dist.shape[0]:
-                self._fill_physics_block(self._pstep)
-                j = 0
-            tau_d = self._dist[j]
-            tau = tau_cmd + tau_d
-            if viscous is not None:
-                tau -= viscous * self._dq
-            pb.setJointMotorControlArray(body, ids, torque_mode, forces=tau, physicsClientId=c)
-            if ee_force and self._pstep * self.physics_dt >= self._ee_force_time:
-                pos = pb.getLinkState(body, self._tool_id, physicsClientId=c)[0]
-                pb.applyExternalForce(body, self._tool_id, self._ee_force, pos, pb.WORLD_FRAME,
-                                      physicsClientId=c)
-            pb.stepSimulation(physicsClientId=c)
-            states = pb.getJointStates(body, ids, physicsClientId=c)
-            self._q = np.array([s[0] for s in states])
-            self._dq = np.array([s[1] for s in states])
+            if self._dist_active:
+                j = self._pstep - self._pblock
+                if j >= self._dist.shape[0]:
+                    self._fill_physics_block(self._pstep)
+                    j = 0
+                tau_d = self._dist[j]
+                plant.step(tau_cmd + tau_d, self._pstep * dt)
+            else:
+                plant.step(tau_cmd, self._pstep * dt)
             self._pstep += 1
+        q = self._q = plant.q
+        dq = self._dq = plant.dq
         self._steps += 1
         self._tau = tau_cmd
-        self._tau_dist = tau_d
+        self._tau_dist = np.zeros(self.n_joints) if tau_d is None else tau_d
         obs, info = self._observe()
         # NaN fails every comparison, so one test covers the limits and finiteness of q.
-        inside = bool(((self._q >= self._lo) & (self._q <= self._hi)).all())
-        finite = inside or bool(np.isfinite(self._q).all())
-        finite = finite and math.isfinite(float(self._dq @ self._dq))
+        inside = bool(((q >= self._lo) & (q <= self._hi)).all())
+        finite = inside or bool(np.isfinite(q).all())
+        finite = finite and math.isfinite(float(dq @ dq))
         if finite:
             out_of_limits = not inside
-            e = self._q - info["q_ref"]
+            e = q - info["q_ref"]
             reward = (math.exp(-math.sqrt(float(e @ e)) / self._reward_scale)
-                      - self._effort_weight * float(a @ a) / self.n_joints)
+                      - self._effort_weight * aa / self.n_joints)
         else:
             out_of_limits = False
             reward = -1.0
@@ -322,20 +299,17 @@ class ArmTrackingEnv(gym.Env):
         if k >= self._BLOCK:
             self._fill_control_block(self._steps)
             k = 0
-        q_ref, dq_ref, ddq_ref = self._ref[0][k], self._ref[1][k], self._ref[2][k]
+        q_ref, dq_ref = self._q_ref[k], self._dq_ref[k]
         n = self.n_joints
-        obs = np.empty(self.observation_space.shape[0], dtype=np.float32)
+        obs = np.empty(self._obs_dim, dtype=np.float32)
         obs[:n] = self._noise.quantize(self._q + self._zq_noise[k])
-        i = n
-        if self.config.measure_velocity:
+        if self._measure_velocity:
             obs[n:2 * n] = self._dq + self._zdq_noise[k]
             vstd = self._zdq_std[k]
-            i = 2 * n
+            obs[2 * n:] = self._obs_ref[k]
         else:
             vstd = np.zeros(n)
-        obs[i:i + n] = q_ref
-        obs[i + n:i + 2 * n] = dq_ref
-        obs[i + 2 * n:] = ddq_ref
+            obs[n:] = self._obs_ref[k]
         info = {
             "t": self._steps * self.control_dt,
             "q": self._q,

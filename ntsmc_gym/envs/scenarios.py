@@ -129,7 +129,8 @@ class ArmTrackingConfig:
         "puma560", "-", "`puma560`, `ur5` or the path of a URDF with revolute joints",
         path_or_name)
     armature: bool | None = knob(
-        None, "-", "PUMA 560 motor armature (None = robot default, on for the PUMA 560)",
+        None, "-", "rotor inertia J_a on the mass-matrix diagonal, plant and model (None = "
+        "robot default: on for `puma560` and `ur5`; a URDF path has none)",
         flag(none_ok=True))
     physics_freq: int = knob(
         1000, "Hz", "plant integration rate (a multiple of control_freq)",

@@ -1,9 +1,14 @@
-"""Robot descriptions: URDF assets and :class:`RobotSpec` (limits, home pose).
+"""Robot descriptions: URDF assets and :class:`RobotSpec` (limits, home pose, rotor inertia).
 
 ``load_robot("puma560")`` (default), ``load_robot("ur5")`` or ``load_robot("path/to/arm.urdf")``
 for any fixed-base arm whose actuated joints are revolute (with limits; continuous joints are
 refused: the nominal model's configuration would not be the joint angle); the number of joints
 comes from the file.
+
+A URDF describes links; the reflected rotor inertia of each joint (``armature``, kg·m²) is a
+diagonal term of the joint-space mass matrix, ``(M(q) + diag(J_a)) q̈ + h(q, q̇) = τ``, and is
+carried by :class:`RobotSpec`: the plant (:mod:`ntsmc_gym.envs.plant`) and the nominal model
+(Pinocchio ``model.armature``) both add it.
 """
 
 from __future__ import annotations
@@ -36,6 +41,8 @@ class RobotSpec:
         velocity_limits: (n,) rad/s.
         home: (n,) a comfortable configuration inside the limits, rad.
         tool_link: name of the end-effector link (payload and external forces act here).
+        armature: (n,) reflected rotor inertia per joint, kg·m² (zeros: none); ``None`` at
+            construction means zeros.
     """
 
     name: str
@@ -47,11 +54,20 @@ class RobotSpec:
     velocity_limits: np.ndarray
     home: np.ndarray
     tool_link: str
+    armature: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        arm = np.zeros(self.n_joints) if self.armature is None else np.array(
+            self.armature, dtype=float)
+        if arm.shape != (self.n_joints,) or not np.all(np.isfinite(arm)) or np.any(arm < 0):
+            raise ValueError(f"armature must be {self.n_joints} finite values >= 0, got "
+                             f"{self.armature!r}")
+        object.__setattr__(self, "armature", arm)
 
 
-def builtin_urdf_path(name: str, armature: bool) -> Path:
-    """Path of a built-in robot's URDF asset (``<name>.urdf`` or ``<name>_armature.urdf``)."""
-    return ASSET_DIR / (f"{name}_armature.urdf" if armature else f"{name}.urdf")
+def builtin_urdf_path(name: str) -> Path:
+    """Path of a built-in robot's URDF asset, ``assets/<name>.urdf``."""
+    return ASSET_DIR / f"{name}.urdf"
 
 
 def write_builtin_assets(directory: Path = ASSET_DIR) -> list[Path]:
@@ -59,39 +75,40 @@ def write_builtin_assets(directory: Path = ASSET_DIR) -> list[Path]:
     directory.mkdir(parents=True, exist_ok=True)
     written = []
     for name, factory in BUILTIN.items():
-        variants = (False, True) if any(lk.armature > 0 for lk in factory().links) else (False,)
-        for armature in variants:
-            path = directory / builtin_urdf_path(name, armature).name
-            atomic_write_text(path, urdf_from_dh(factory(), armature=armature))
-            written.append(path)
+        path = directory / builtin_urdf_path(name).name
+        atomic_write_text(path, urdf_from_dh(factory()))
+        written.append(path)
     return written
+
+
+def builtin_armature(name: str) -> np.ndarray:
+    """(n,) reflected rotor inertia of a built-in robot's joints, kg·m² (``DHLink.armature``)."""
+    return np.array([lk.armature for lk in BUILTIN[name]().links], dtype=float)
 
 
 def load_robot(robot: str = "puma560", armature: bool | None = None) -> RobotSpec:
     """Resolve ``robot`` (built-in name or URDF path) to a :class:`RobotSpec`.
 
-    ``armature`` selects the PUMA 560 variant with reflected motor inertia (Jm·G², Corke);
-    ``None`` means the robot's default (on for the PUMA 560, whose wrist is otherwise so light
-    that any realistic disturbance dominates it; not available for the UR5, whose rotor
-    inertias are unpublished).
+    ``armature`` (built-in robots): ``True`` or ``None`` (the default) gives the spec the
+    robot's reflected rotor inertia (PUMA 560: Jm·G² of Corke's table; UR5: 0.1 kg·m² per
+    joint, assumed, see :data:`~ntsmc_gym.robots.models.UR5_ARMATURE`); ``False`` none. A URDF
+    given by path has none (``armature=True`` is refused: a URDF cannot carry it).
     """
     if not isinstance(robot, str | os.PathLike):
         raise ValueError(f"robot must be a name or a URDF path, got {robot!r}")
     robot = str(robot)
     if robot in BUILTIN:
-        has_armature = any(lk.armature > 0 for lk in BUILTIN[robot]().links)
-        if armature is None:
-            armature = has_armature
-        if armature and not has_armature:
-            raise ValueError(f"armature=True is not available for robot {robot!r}")
-        path = builtin_urdf_path(robot, bool(armature))
+        path = builtin_urdf_path(robot)
         if not path.exists():
             write_builtin_assets()
         spec = _spec_from_urdf(path, name=robot)
-        return RobotSpec(**{**spec.__dict__, "home": np.asarray(HOME[robot], dtype=float)})
+        arm = builtin_armature(robot) if armature is None or armature else None
+        return RobotSpec(**{**spec.__dict__, "home": np.asarray(HOME[robot], dtype=float),
+                            "armature": arm})
     if robot.endswith(".urdf"):
         if armature:
-            raise ValueError("armature applies to built-in robots only; put it in your URDF")
+            raise ValueError("armature applies to built-in robots only; a URDF given by path "
+                             "has no rotor inertia")
         path = Path(robot).expanduser().resolve()
         if not path.is_file():
             raise ValueError(f"robot URDF file not found: {robot!r}")
@@ -163,4 +180,5 @@ def _spec_from_urdf(path: Path, name: str) -> RobotSpec:
     )
 
 
-__all__ = ["ASSET_DIR", "RobotSpec", "load_robot", "write_builtin_assets", "builtin_urdf_path"]
+__all__ = ["ASSET_DIR", "RobotSpec", "builtin_armature", "builtin_urdf_path", "load_robot",
+           "write_builtin_assets"]

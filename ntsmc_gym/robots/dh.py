@@ -3,7 +3,10 @@
 Convention (standard DH, as in Corke's Robotics Toolbox): joint ``i`` rotates about ``z_{i-1}``
 and frame ``i`` is reached from frame ``i-1`` by ``Rz(theta_i) Tz(d_i) Tx(a_i) Rx(alpha_i)``.
 Each link's centre of mass ``r`` and inertia ``I`` (about the COM, axes of frame ``i``) are given
-in DH frame ``i``, exactly as they are tabulated in the literature.
+in DH frame ``i``, exactly as they are tabulated in the literature. The URDF carries the links
+only: a joint's reflected rotor inertia (``DHLink.armature``) is a diagonal term of the joint
+space mass matrix, not a property of any link, so it travels in the robot spec instead
+(:class:`~ntsmc_gym.robots.RobotSpec` ``armature``; the plant and the nominal model add it).
 
 In the URDF the child frame of joint ``i`` is frame ``i-1`` rotated by ``theta_i``; DH frame ``i``
 is that frame followed by the fixed transform ``A_i = Tz(d_i) Tx(a_i) Rx(alpha_i)``. The
@@ -22,8 +25,9 @@ import numpy as np
 class DHLink:
     """One revolute link: standard DH parameters (m, rad) and rigid-body dynamics (SI units).
 
-    ``com`` (3,) m and ``inertia`` (3, 3) kg·m² are expressed in DH frame ``i``; ``inertia`` is
-    about the centre of mass. ``armature`` (kg·m²) is the reflected rotor inertia ``Jm·G²``.
+    ``com`` (3,) m and ``inertia`` (ixx, iyy, izz, ixy, ixz, iyz) kg·m² are expressed in DH frame
+    ``i``; ``inertia`` is about the centre of mass. ``armature`` (kg·m²) is the reflected rotor
+    inertia ``Jm·G²`` of joint ``i`` (not written to the URDF).
     """
 
     d: float
@@ -42,12 +46,17 @@ class DHLink:
 
 @dataclass(frozen=True)
 class DHRobot:
-    """A serial arm described link by link (base at the world origin, z up)."""
+    """A serial arm described link by link (base at the world origin, z up).
+
+    ``tool_mass`` (kg) / ``tool_inertia`` (kg·m²) of the tool frame's link: 0 by default (a
+    frame, not a body; the payload of the ``mismatch`` scenario is put there), so the dynamics
+    are exactly the published links'.
+    """
 
     name: str
     links: tuple[DHLink, ...]
-    tool_mass: float = 1e-3
-    tool_inertia: float = 1e-7
+    tool_mass: float = 0.0
+    tool_inertia: float = 0.0
     base_mass: float = 10.0
     extras: dict = field(default_factory=dict)
 
@@ -74,17 +83,20 @@ def physical_inertia(inertia: np.ndarray) -> np.ndarray:
     """Restore the triangle inequality ``I_a <= I_b + I_c`` of the principal moments.
 
     Some published tables violate it slightly (PUMA 560 link 3: 0.086 > 0.066 + 0.0125), and
-    PyBullet then silently zeroes the whole tensor. The least change that fixes it adds half the
-    excess to each of the two other principal moments (plus 1e-9 relative slack for rounding).
+    PyBullet then silently zeroes the whole tensor. The least change that fixes it (least in
+    the Euclidean and in the max norm of the principal moments) moves each of the three by a
+    third of the excess ``e = I_a − I_b − I_c``: ``I_a − e/3``, ``I_b + e/3``, ``I_c + e/3``
+    (plus 1e-9 relative slack for rounding). PUMA link 3: (0.0685, 0.0835, 0.015).
     """
     evals, evecs = np.linalg.eigh(inertia)
     for a in range(3):
         b, c = (a + 1) % 3, (a + 2) % 3
         excess = evals[a] - evals[b] - evals[c]
         if excess > 0:
-            half = 0.5 * excess * (1 + 1e-9) + 1e-15
-            evals[b] += half
-            evals[c] += half
+            third = excess * (1 + 1e-9) / 3.0 + 1e-15
+            evals[a] -= third
+            evals[b] += third
+            evals[c] += third
     if np.allclose(evals, np.linalg.eigvalsh(inertia), rtol=0, atol=0):
         return inertia
     return evecs @ np.diag(evals) @ evecs.T
@@ -134,16 +146,9 @@ def _visual_xml(start: np.ndarray, end: np.ndarray, radius: float) -> str:
     )
 
 
-def urdf_from_dh(robot: DHRobot, armature: bool = False) -> str:
-    """Return the URDF text of ``robot``.
-
-    With ``armature=True`` the reflected rotor inertia of joint ``i`` is added to link ``i``'s
-    inertia about the joint axis (and, where needed, the least transverse inertia that keeps
-    the tensor physical, see :func:`physical_inertia`). PyBullet has no rotor model, so this
-    lumps the rotor with its link: exact for the diagonal term of joint ``i``, approximate for
-    the coupling it adds to the joints upstream. Plant and nominal model read the same file,
-    so they still agree exactly.
-    """
+def urdf_from_dh(robot: DHRobot) -> str:
+    """Return the URDF text of ``robot``: its links only (no rotor inertia, see the module doc;
+    each tensor made physical by :func:`physical_inertia`)."""
     parts = [f'<?xml version="1.0"?>\n<robot name="{robot.name}">\n']
     parts.append(
         '  <link name="base_link">\n'
@@ -157,12 +162,7 @@ def urdf_from_dh(robot: DHRobot, armature: bool = False) -> str:
         a_i = _fixed_transform(link)
         rot = a_i[:3, :3]
         com = a_i[:3, :3] @ np.asarray(link.com) + a_i[:3, 3]
-        inertia = rot @ _inertia_matrix(link.inertia) @ rot.T
-        if armature and link.armature > 0.0:
-            # A massless rotor about an axis parallel to z: adding to I_zz about the COM adds
-            # the same amount about the joint axis (parallel-axis terms need mass).
-            inertia = inertia + np.diag([0.0, 0.0, link.armature])
-        inertia = physical_inertia(inertia)
+        inertia = physical_inertia(rot @ _inertia_matrix(link.inertia) @ rot.T)
         name = f"link{i}"
         xyz = joint_origin[:3, 3]
         rpy = _rpy(joint_origin[:3, :3])

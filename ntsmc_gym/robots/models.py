@@ -7,13 +7,19 @@ mass and inertias in DH frame i, motor inertia Jm and gear ratio G (armature Jm�
 limits (qlim). Link 1's mass is not published (it does not affect the dynamics: its COM is on
 the joint-1 axis); 1 kg is used so that PyBullet sees a proper body. Peak joint torques
 [97.6, 186.4, 89.4, 24.2, 20.1, 21.3] N·m are the values commonly quoted for the PUMA 560
-(e.g. Tarn et al.; Craig's textbook examples).
+(e.g. Tarn et al.; Craig's textbook examples). With the rotor inertia on the diagonal the
+model's mass matrix equals Corke's ``inertia(q)`` to 6.2e-4 of its largest entry (the residue is
+the correction of link 3's non-physical tensor, see ``dh.physical_inertia``) and its gravity
+torques equal ``gravload(q)`` to round-off (``tests/test_robots.py``).
 
 UR5: DH parameters, link masses and centres of mass from Universal Robots' published
 "DH parameters for calculations of kinematics and dynamics" table; joint torque limits
 150/150/150/28/28/28 N·m (UR5 datasheet), joint range ±2π. UR does not publish link inertias:
-each link is modelled as a solid cylinder of its mass (radius 0.06 m for the shoulder/elbow
-links, 0.045 m for the wrist), a documented assumption.
+each link is modelled as a solid cylinder of its mass whose length is the link's extent and
+whose radius is the outer radius of its tube or joint housing (0.06 m shoulder/upper arm,
+0.045 m forearm and wrists 1-2, 0.0375 m tool flange), a documented assumption; every
+radius of gyration is below 0.13 m (no inflated cylinders). UR publishes no rotor inertia
+either: :data:`UR5_ARMATURE` is assumed, see there.
 """
 
 from __future__ import annotations
@@ -26,7 +32,15 @@ _DEG = np.pi / 180.0
 
 _PUMA_JM = (200e-6, 200e-6, 200e-6, 33e-6, 33e-6, 33e-6)
 _PUMA_G = (-62.6111, 107.815, -53.7063, 76.0364, 71.923, 76.686)
+#: PUMA 560 reflected rotor inertia per joint, Jm·G² (kg·m²), Corke's Jm and G.
 PUMA560_ARMATURE = tuple(jm * g * g for jm, g in zip(_PUMA_JM, _PUMA_G, strict=True))
+
+#: UR5 reflected rotor inertia per joint (kg·m²), assumed: UR publishes none. 0.1 kg·m² on
+#: every joint is the armature of MuJoCo Menagerie's UR5e model (``universal_robots_ur5e``,
+#: whose README notes the values are not carefully tuned), and the order a harmonic drive
+#: gives: ratio ~100 (UR joints use strain-wave gears) times a frameless-motor rotor of
+#: ~1e-5 kg·m² is Jm·G² ~ 0.1 kg·m².
+UR5_ARMATURE = (0.1,) * 6
 
 
 def puma560() -> DHRobot:
@@ -59,21 +73,23 @@ def _cylinder(mass: float, radius: float, length: float, axis: int) -> tuple[flo
 
 
 def ur5() -> DHRobot:
-    """UR5 (Universal Robots' published DH and mass table; cylinder inertias, see module doc)."""
+    """UR5 (Universal Robots' published DH and mass table; cylinder inertias and rotor inertia
+    assumed, see the module doc and :data:`UR5_ARMATURE`)."""
     two_pi = 2 * np.pi
+    arm = UR5_ARMATURE
     links = (
         DHLink(0.089159, 0.0, np.pi / 2, 3.7, (0.0, -0.02561, 0.00193),
-               _cylinder(3.7, 0.06, 0.15, 1), -two_pi, two_pi, 150.0, 3.15),
+               _cylinder(3.7, 0.06, 0.15, 1), -two_pi, two_pi, 150.0, 3.15, arm[0]),
         DHLink(0.0, -0.425, 0.0, 8.393, (0.2125, 0.0, 0.11336),
-               _cylinder(8.393, 0.06, 0.425, 0), -two_pi, two_pi, 150.0, 3.15),
+               _cylinder(8.393, 0.06, 0.425, 0), -two_pi, two_pi, 150.0, 3.15, arm[1]),
         DHLink(0.0, -0.39225, 0.0, 2.275, (0.15, 0.0, 0.0265),
-               _cylinder(2.275, 0.045, 0.39225, 0), -two_pi, two_pi, 150.0, 3.15),
+               _cylinder(2.275, 0.045, 0.39225, 0), -two_pi, two_pi, 150.0, 3.15, arm[2]),
         DHLink(0.10915, 0.0, np.pi / 2, 1.219, (0.0, -0.0018, 0.01634),
-               _cylinder(1.219, 0.045, 0.12, 1), -two_pi, two_pi, 28.0, 3.2),
+               _cylinder(1.219, 0.045, 0.12, 1), -two_pi, two_pi, 28.0, 3.2, arm[3]),
         DHLink(0.09465, 0.0, -np.pi / 2, 1.219, (0.0, 0.0018, 0.01634),
-               _cylinder(1.219, 0.045, 0.12, 1), -two_pi, two_pi, 28.0, 3.2),
+               _cylinder(1.219, 0.045, 0.12, 1), -two_pi, two_pi, 28.0, 3.2, arm[4]),
         DHLink(0.0823, 0.0, 0.0, 0.1879, (0.0, 0.0, -0.001159),
-               _cylinder(0.1879, 0.0375, 0.025, 2), -two_pi, two_pi, 28.0, 3.2),
+               _cylinder(0.1879, 0.0375, 0.025, 2), -two_pi, two_pi, 28.0, 3.2, arm[5]),
     )
     return DHRobot("ur5", links)
 

@@ -63,7 +63,7 @@
     <inertial>
       <origin xyz="0 0.070000000000000007 0.16414999999999999" rpy="0 0 0"/>
       <mass value="4.7999999999999998"/>
-      <inertia ixx="0.069750000003751006" ixy="0" ixz="0" iyy="0.016250000003750997" iyz="0" izz="0.085999999999999993"/>
+      <inertia ixx="0.068500000002501005" ixy="0" ixz="0" iyy="0.015000000002500999" iyz="0" izz="0.083499999997498991"/>
     </inertial>
     <visual>
       <origin xyz="0.010149999999999999 0 0.075024999999999994" rpy="0 0.13447179528216183 0"/>
@@ -137,8 +137,8 @@
   <link name="tool">
     <inertial>
       <origin xyz="0 0 0" rpy="0 0 0"/>
-      <mass value="0.001"/>
-      <inertia ixx="9.9999999999999995e-08" ixy="0" ixz="0" iyy="9.9999999999999995e-08" iyz="0" izz="9.9999999999999995e-08"/>
+      <mass value="0"/>
+      <inertia ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"/>
     </inertial>
   </link>
 </robot>

@@ -140,8 +140,8 @@
   <link name="tool">
     <inertial>
       <origin xyz="0 0 0" rpy="0 0 0"/>
-      <mass value="0.001"/>
-      <inertia ixx="9.9999999999999995e-08" ixy="0" ixz="0" iyy="9.9999999999999995e-08" iyz="0" izz="9.9999999999999995e-08"/>
+      <mass value="0"/>
+      <inertia ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"/>
     </inertial>
   </link>
 </robot>
