@@ -161,3 +161,13 @@ def test_ctrl_c_ends_compare_with_130_promptly(delay, tmp_path):
         assert {"report.md", "results.csv", "results.json", MARKER} <= {
             p.name for p in out.iterdir()}
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
+
+
+def test_output_set_has_the_usual_permissions(tmp_path):
+    out = tmp_path / "perm"
+    with OutputSet(out) as staging:
+        atomic_write_json(staging / "a.json", {"x": 1})
+    mask = os.umask(0)
+    os.umask(mask)
+    assert (out.stat().st_mode & 0o777) == (0o777 & ~mask)
+    assert ((out / "a.json").stat().st_mode & 0o777) == (0o666 & ~mask)

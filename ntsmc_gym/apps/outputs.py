@@ -121,6 +121,9 @@ class OutputSet:
             raise RuntimeError("OutputSet is not reentrant")
         self.staging = Path(tempfile.mkdtemp(prefix=f".{self.out.name}.staging-",
                                              dir=self.out.parent))
+        mask = os.umask(0)
+        os.umask(mask)
+        os.chmod(self.staging, 0o777 & ~mask)  # mkdtemp makes 0700; give the usual mode
         return self.staging
 
     def __exit__(self, exc_type, exc, tb) -> None:
