@@ -21,6 +21,7 @@ SMALLEST = {
     "optim": ["--budget", "60", "--seeds", "1", "--dims", "2", "--functions", "sphere",
               "--n-agents", "10"],
     "policies": ["--steps", "3", "--repeats", "1", "--seeds", "0", "--seconds", "0.02"],
+    "loop": ["--steps", "3", "--repeats", "1", "--no-augmented"],
 }
 
 

@@ -15,6 +15,7 @@ MODULES = [
     "ntsmc_gym.wrappers.factory",
     "ntsmc_gym.wrappers.finite_difference",
     "ntsmc_gym.wrappers.ukf_observation",
+    "ntsmc_gym.wrappers.augmented",
     "ntsmc_gym.apps.jobs",
     "ntsmc_gym.apps.outputs",
     "ntsmc_gym.apps.evaluation.stats",

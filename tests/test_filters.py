@@ -367,3 +367,95 @@ def test_bad_step_inputs_raise_value_error():
         SageHusaNoiseEstimator(adapt="X")
     with pytest.raises(ValueError, match="window"):
         InnovationMatchingEstimator(window=1)
+
+
+# ------------------------------------------------------ linear measurement, LAPACK
+def test_linear_H_path_equals_generic_path_and_filterpy():
+    from filterpy.kalman import MerweScaledSigmaPoints as FPPoints
+    from filterpy.kalman import UnscentedKalmanFilter as FPUKF
+
+    rng = np.random.default_rng(12)
+    Hm = np.array([[1.0, 0.0], [0.3, 0.5]])
+    Q = np.diag([1e-6, 1e-4]) + 1e-7
+    R = np.array([[0.01, 0.002], [0.002, 0.02]])
+    x0, P0 = np.array([0.8, 0.3]), np.diag([0.3, 0.5])
+    pts = MerweScaledSigmaPoints(2, 0.6, 2.0, 0.0)
+    lin = UnscentedKalmanFilter(pendulum_batch, None, pts, Q, R, x0, P0, H=Hm)
+    gen = UnscentedKalmanFilter(pendulum_batch, lambda X: X @ Hm.T, pts, Q, R, x0, P0)
+    ref = FPUKF(dim_x=2, dim_z=2, dt=DT, points=FPPoints(2, 0.6, 2.0, 0.0),
+                fx=lambda x, dt, u: pendulum_batch(x[None], u)[0], hx=lambda x: Hm @ x)
+    ref.x, ref.P, ref.Q, ref.R = x0.copy(), P0.copy(), Q.copy(), R.copy()
+    for k in range(100):
+        u = 2.0 * np.sin(0.1 * k)
+        z = Hm @ np.array([np.sin(0.05 * k), 0.1 * k % 1.0]) + rng.normal(0, 0.1, 2)
+        for f in (lin, gen):
+            f.predict(u)
+            f.update(z)
+        ref.predict(u=u)
+        ref.update(z)
+        for f in (lin, gen):
+            np.testing.assert_allclose(f.x, ref.x, rtol=1e-10, atol=1e-10)
+            np.testing.assert_allclose(f.P, ref.P, rtol=1e-10, atol=1e-12)
+            np.testing.assert_allclose(f.K, ref.K, rtol=1e-10, atol=1e-10)
+            np.testing.assert_allclose(f.S, ref.S, rtol=1e-10, atol=1e-12)
+            assert f.nis == pytest.approx(ref.mahalanobis**2, rel=1e-9)
+    zm, pzz = lin.unscented_measurement(lin.x, lin.P)
+    zg, pzg = gen.unscented_measurement(gen.x, gen.P)
+    np.testing.assert_allclose(zm, zg, rtol=1e-10)
+    np.testing.assert_allclose(pzz, pzg, rtol=1e-10)
+    # leading-state selection (the arm's z = q) is a slice of P
+    sel = UnscentedKalmanFilter(pendulum_batch, None, pts, Q, R[:1, :1], x0, P0,
+                                H=np.array([[1.0, 0.0]]))
+    sel.predict(0.0)
+    P_prior = sel.P.copy()
+    sel.update(np.array([0.7]))
+    np.testing.assert_allclose(sel.Pzz, P_prior[:1, :1])
+    np.testing.assert_allclose(sel.K[:, 0], P_prior[:, 0] / (P_prior[0, 0] + R[0, 0]))
+
+
+def test_lapack_helpers():
+    from ntsmc_gym.filters import chol_solve
+    from ntsmc_gym.filters.linalg import chol_upper_jitter
+
+    rng = np.random.default_rng(0)
+    A = rng.normal(size=(5, 5))
+    S = A @ A.T + np.eye(5)
+    U, eps = chol_upper_jitter(S, step="update", quantity="S")
+    assert eps == 0.0 and np.allclose(U.T @ U, S) and np.allclose(np.tril(U, -1), 0.0)
+    low, _ = cholesky_jitter(S, step="update", quantity="S")
+    np.testing.assert_allclose(low, U.T)
+    b, B = rng.normal(size=5), rng.normal(size=(5, 3))
+    np.testing.assert_allclose(chol_solve(low, b), np.linalg.solve(S, b))
+    np.testing.assert_allclose(chol_solve(U, B, lower=False), np.linalg.solve(S, B))
+    bad = S.copy()
+    bad[0, 0] = np.nan
+    with pytest.raises(FilterNumericalError, match="update: S contains non-finite"):
+        chol_upper_jitter(bad, step="update", quantity="S")
+    # inside the filter the factorizations skip that check; a bad R still stops the update
+    ukf = UnscentedKalmanFilter(**_ok())
+    ukf.set_noise("R", np.array([[np.nan]]), validate=False)
+    ukf.predict()
+    x_before = ukf.x.copy()
+    with pytest.raises(FilterNumericalError, match="update"):
+        ukf.update(np.array([0.1]))
+    np.testing.assert_array_equal(ukf.x, x_before)
+
+
+def test_positive_semidefinite_Q_is_accepted_indefinite_is_not():
+    dt = 0.01
+    wna = np.array([[dt**4 / 4, dt**3 / 2], [dt**3 / 2, dt**2]])  # rank 1
+    kw = _ok()
+    kw["Q"] = wna
+    ukf = UnscentedKalmanFilter(**kw)
+    for _ in range(50):
+        ukf.predict()
+        ukf.update(np.array([0.1]))
+    assert np.linalg.eigvalsh(ukf.P)[0] > 0 and ukf.n_repairs == 0
+    with pytest.raises(ValueError, match="Q must be positive definite or positive semi-def"):
+        ukf.Q = np.diag([1.0, -1e-3])
+    with pytest.raises(ValueError, match="R must be positive definite"):
+        UnscentedKalmanFilter(**{**_ok(), "R": np.zeros((1, 1))})
+    with pytest.raises(ValueError, match=r"H must be a finite \(1, 2\) matrix"):
+        UnscentedKalmanFilter(**{**_ok(), "hx": None, "H": np.eye(2)})
+    with pytest.raises(ValueError, match="hx must be callable"):
+        UnscentedKalmanFilter(**{**_ok(), "hx": None})

@@ -290,3 +290,34 @@ def test_bench_policies_smoke(capsys):
     assert set(out["timing"]["policies"]) == set(available_policies())
     for m in out["timing"]["policies"].values():
         assert m["fraction_of_control_period"] > 0 and m["ratio_to_rnea"] > 0
+
+
+# -------------------------------------------------------- disturbance feed-forward
+def test_disturbance_feedforward_cancels_the_estimate_and_is_stated():
+    aug = make_observer(make_env(scenario="nominal", episode_seconds=0.1), "augmented")
+    ada = make_observer(make_env(scenario="nominal", episode_seconds=0.1), "adaptive")
+    lay = aug.get_wrapper_attr("obs_layout")
+    obs, _ = aug.reset(seed=0)
+    obs = obs.astype(float)
+    tau_max = aug.get_wrapper_attr("task_spec").torque_limits
+    d_hat = 0.01 * tau_max * np.array([1.0, -1.0, 0.5, -0.5, 0.2, -0.2])
+    obs[lay["tau_dist_hat"]] = d_hat
+    for name in available_policies():
+        on, off = make_policy(name, aug), make_policy(name, aug, disturbance_feedforward=False)
+        assert on.disturbance_feedforward and not off.disturbance_feedforward
+        assert "disturbance feed-forward on" in repr(on)
+        assert "disturbance feed-forward off" in repr(off)
+        assert on.config.disturbance_feedforward == "auto"  # as configured; resolved above
+        a_on, _ = on.predict(obs)
+        a_off, _ = off.predict(obs)
+        unclipped = np.abs(a_off) < 0.9
+        np.testing.assert_allclose((a_on - a_off)[unclipped], (-d_hat / tau_max)[unclipped],
+                                   atol=1e-6, err_msg=name)
+        # "auto" without an estimate is off; True without one is an error
+        assert not make_policy(name, ada).disturbance_feedforward
+        with pytest.raises(ValueError, match="tau_dist_hat"):
+            make_policy(name, ada, disturbance_feedforward=True)
+    with pytest.raises(ValueError, match="disturbance_feedforward must be 'auto', True or False"):
+        make_policy("ctc", aug, disturbance_feedforward="yes")
+    aug.close()
+    ada.close()

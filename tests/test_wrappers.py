@@ -14,9 +14,11 @@ import ntsmc_gym  # noqa: F401  (registers the env id)
 from ntsmc_gym.filters import FilterNumericalError
 from ntsmc_gym.spec import task_spec
 from ntsmc_gym.wrappers import (
+    AugmentedUKFObservation,
     FiniteDifferenceObservation,
     OracleUKFObservation,
     UKFObservation,
+    arm_covariances,
     chi2_quantile,
     default_covariances,
     load_tuned_covariances,
@@ -119,6 +121,46 @@ def test_fixed_R_guess_is_worse_than_adaptive(estimation_runs):
     env.close()
     np.testing.assert_allclose(r, 1e-6)  # fixed: R never moves
     assert _rmse(err) > 1.2 * _rmse(estimation_runs["adaptive"][0])
+
+
+def test_adaptive_R_matches_the_true_variance_on_the_noise_scenario():
+    """The full ``noise`` scenario (drifting std, 10-sigma outliers, quantization): averaged
+    over the episode's second half, Sage-Husa R is within 20 % of the true variance
+    (``info["noise_std"]**2``), median over joints."""
+    from ntsmc_gym.policies import make_policy
+    from ntsmc_gym.rollout import make_env as make_task
+    from ntsmc_gym.rollout import rollout
+
+    env = make_task("puma560", "noise", "adaptive")
+    trace = rollout(env, make_policy("pd", env), seed=0, keep_infos=True)
+    env.close()
+    half = trace.infos[len(trace.infos) // 2:]
+    r = np.mean([np.diag(i["ukf"]["R"]) for i in half], axis=0)
+    var = np.mean([np.asarray(i["noise_std"]) ** 2 for i in half], axis=0)
+    ratio = r / var
+    assert abs(np.median(ratio) - 1.0) <= 0.2, ratio
+    assert np.all(np.abs(ratio - 1.0) <= 0.5), ratio  # and no joint far off
+
+
+def test_default_Q_is_the_discrete_white_acceleration_block():
+    env = make_env()
+    spec = task_spec(env)
+    n, dt = spec.n_joints, spec.control_dt
+    Q, R = default_covariances(env)
+    var_a = np.diag(Q)[n:] / dt**2
+    assert np.all(var_a > 0) and R.shape == (n, n)
+    np.testing.assert_allclose(np.diag(Q)[:n], dt**4 / 4 * var_a)
+    np.testing.assert_allclose(Q[np.arange(n), n + np.arange(n)], dt**3 / 2 * var_a)
+    np.testing.assert_array_equal(Q, Q.T)
+    off = Q.copy()
+    off[np.arange(n), n + np.arange(n)] = off[n + np.arange(n), np.arange(n)] = 0.0
+    np.testing.assert_array_equal(off, np.diag(np.diag(Q)))  # no other couplings
+    w = np.linalg.eigvalsh(Q)  # rank n: position and velocity noise fully correlated
+    assert np.sum(w > 1e-12 * w[-1]) == n and w[0] > -1e-12 * w[-1]
+    model = spec.nominal_model()
+    Qd, _ = arm_covariances(model, spec.torque_limits, spec.home, dt, cross_terms=False)
+    np.testing.assert_allclose(Qd, np.diag(np.diag(Q)))  # the old, diagonal Q
+    env.close()
 
 
 # ------------------------------------------------------------ gym / SB3 plumbing
@@ -252,7 +294,8 @@ def test_tuned_json_round_trip_and_use(tmp_path):
     wrapped = make_observer(env, str(path))
     assert isinstance(wrapped, UKFObservation) and wrapped.mode == "tuned"
     _, info = wrapped.reset(seed=0)
-    np.testing.assert_allclose(info["ukf"]["Q"], 2 * Q)
+    # a tuned file holds diagonals only (the default Q has the white-acceleration cross terms)
+    np.testing.assert_allclose(info["ukf"]["Q"], 2 * np.diag(np.diag(Q)))
     np.testing.assert_allclose(info["ukf"]["R"], 3 * R)
     wrapped.close()
 
@@ -290,6 +333,7 @@ def test_make_observer_names_and_bad_inputs(tmp_path):
     assert make_observer(env, "fixed").mode == "fixed"
     assert make_observer(env, "adaptive").mode == "adaptive"
     assert type(make_observer(env, "oracle")) is OracleUKFObservation
+    assert type(make_observer(env, "augmented")) is AugmentedUKFObservation
     with pytest.raises(ValueError, match="unknown observer 'kalman'"):
         make_observer(env, "kalman")
     with pytest.raises(FileNotFoundError):

@@ -1,10 +1,13 @@
-"""State estimation: scaled sigma points, the UKF and recursive noise statistics (numpy only).
+"""State estimation: scaled sigma points, the UKF and recursive noise statistics (numpy and
+scipy's LAPACK only).
 
 * :class:`MerweScaledSigmaPoints` - Van der Merwe's scaled points (default ``alpha = 0.6``).
 * :class:`UnscentedKalmanFilter` - additive-noise UKF; ``fx(X, u)`` / ``hx(X)`` act on the whole
   sigma-point batch ``(2L+1, L)``; same equations as filterpy 2.0.0 (agrees to round-off);
-  symmetrized covariances, Cholesky with growing jitter, Cholesky solves, NIS, and a
-  :class:`FilterNumericalError` (a ``FloatingPointError``) naming the step instead of NaNs.
+  symmetrized covariances, Cholesky with growing jitter (LAPACK ``dpotrf``), Cholesky solves
+  (``dpotrs``), NIS, and a :class:`FilterNumericalError` (a ``FloatingPointError``) naming the
+  step instead of NaNs. A linear measurement can be given as a matrix ``H`` (exact moments,
+  no redraw of points). ``Q`` may be positive semi-definite.
 * Noise estimators are composable objects passed as ``noise_estimator=`` (the filter calls
   ``update(ukf)`` after each measurement update):
   :class:`SageHusaNoiseEstimator` (fading factor ``b``; R by default, Q optional or

@@ -49,6 +49,7 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
+from scipy.linalg import lapack
 
 from .linalg import floor_eigenvalues, symmetrize
 
@@ -106,23 +107,25 @@ class _Safeguarded:
             return (name == "R") == (block == 0)
         return name in self.adapt
 
-    def _safe(self, name: str, cand: np.ndarray, prev: np.ndarray) -> np.ndarray:
+    def _safe_diagonal(self, name: str, d: np.ndarray, prev: np.ndarray) -> np.ndarray:
+        """Diagonal mode: the candidate's diagonal ``d`` (m,) -> the new (m, m) matrix."""
         floor = self._floor[name]
+        if self.safeguard == "skip" and not d.min() >= floor:  # NaN also skips
+            self.n_skipped += 1
+            return prev
+        return np.diag(np.maximum(d, floor))
+
+    def _safe(self, name: str, cand: np.ndarray, prev: np.ndarray) -> np.ndarray:
         if self.diagonal:
-            d = np.diag(cand).copy()
-            if self.safeguard == "skip" and np.min(d) < floor:
-                self.n_skipped += 1
-                return prev
-            return np.diag(np.maximum(d, floor))
+            return self._safe_diagonal(name, np.diag(cand).copy(), prev)
+        floor = self._floor[name]
         cand = symmetrize(cand)
         if not np.isfinite(cand.sum()):
             self.n_skipped += 1
             return prev
-        try:  # fast path: all eigenvalues >= floor  <=>  cand - floor*I is PD
-            np.linalg.cholesky(cand - floor * np.eye(cand.shape[0]))
+        # fast path: all eigenvalues >= floor  <=>  cand - floor*I is PD
+        if lapack.dpotrf(cand - floor * np.eye(cand.shape[0]), lower=0)[1] == 0:
             return cand
-        except np.linalg.LinAlgError:
-            pass
         if self.safeguard == "skip":
             self.n_skipped += 1
             return prev
@@ -180,16 +183,36 @@ class SageHusaNoiseEstimator(_Safeguarded):
             if self.method == "residual":
                 zp, pzz_post = ukf.unscented_measurement(ukf.x_post, ukf.P_post)
                 e = ukf.z - zp
-                term = c * np.outer(e, e) + pzz_post
+                if self.diagonal:  # only the diagonal is kept: skip the outer products
+                    term = c * (e * e) + pzz_post.diagonal()
+                else:
+                    term = c * np.outer(e, e) + pzz_post
+            elif self.diagonal:
+                term = ukf.y * ukf.y
+                if c != 1.0:
+                    term *= c
+                term -= ukf.Pzz.diagonal()
             else:
                 term = c * np.outer(ukf.y, ukf.y) - ukf.Pzz
-            cand = (1.0 - d) * ukf.R + d * term
-            ukf.set_noise("R", self._safe("R", cand, ukf.R), validate=False)
+            if self.diagonal:  # (1 - d) R + d term, as R + d (term - R)
+                r = ukf.R.diagonal()
+                term -= r
+                term *= d
+                term += r
+                new = self._safe_diagonal("R", term, ukf.R)
+            else:
+                new = self._safe("R", (1.0 - d) * ukf.R + d * term, ukf.R)
+            ukf.set_noise("R", new, validate=False)
         if self._adapts("Q", self.k, self.alternate_period):
             Ky = ukf.K @ ukf.y
-            term = c * np.outer(Ky, Ky) + ukf.P_post - (ukf.P_prior - ukf.Q)
-            cand = (1.0 - d) * ukf.Q + d * term
-            ukf.set_noise("Q", self._safe("Q", cand, ukf.Q), validate=False)
+            if self.diagonal:
+                term = (c * (Ky * Ky) + ukf.P_post.diagonal()
+                        - (ukf.P_prior.diagonal() - ukf.Q.diagonal()))
+                new = self._safe_diagonal("Q", (1.0 - d) * ukf.Q.diagonal() + d * term, ukf.Q)
+            else:
+                term = c * np.outer(Ky, Ky) + ukf.P_post - (ukf.P_prior - ukf.Q)
+                new = self._safe("Q", (1.0 - d) * ukf.Q + d * term, ukf.Q)
+            ukf.set_noise("Q", new, validate=False)
         self.k += 1
 
 

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .linalg import cholesky_jitter
+from .linalg import chol_upper_jitter
 
 __all__ = ["MerweScaledSigmaPoints"]
 
@@ -56,6 +56,8 @@ class MerweScaledSigmaPoints:
         self.Wc[0] = self.Wm[0] + 1.0 - self.alpha**2 + self.beta
         #: jitter added to ``(n + lambda) P`` by the last :meth:`sigma_points` call (0 if none)
         self.last_jitter = 0.0
+        #: ``[0; I; -I]`` (2n+1, n): deviations = signs @ (rows of the upper factor)
+        self._signs = np.concatenate([np.zeros((1, self.n)), np.eye(self.n), -np.eye(self.n)])
 
     def num_sigmas(self) -> int:
         """Number of sigma points, ``2n + 1``."""
@@ -86,13 +88,16 @@ class MerweScaledSigmaPoints:
 
     def _points(self, x: np.ndarray, P: np.ndarray, step: str) -> np.ndarray:
         """:meth:`sigma_points` without input validation (callers guarantee shapes)."""
-        low, self.last_jitter = cholesky_jitter(self.scale * P, step=step, quantity="P")
-        cols = low.T  # row k = k-th column of the lower factor
-        out = np.empty((2 * self.n + 1, self.n))
-        out[0] = x
-        np.add(x, cols, out=out[1 : self.n + 1])
-        np.subtract(x, cols, out=out[self.n + 1 :])
-        return out
+        return self._points_and_deviations(x, P, step)[0]
+
+    def _points_and_deviations(self, x: np.ndarray, P: np.ndarray, step: str
+                               ) -> tuple[np.ndarray, np.ndarray]:
+        """Sigma points ``X`` ``(2n+1, n)`` and their deviations ``D = X - x`` (exactly
+        ``[0, +c_k, -c_k]``: the product of the factor with a 0/±1 matrix rounds nothing)."""
+        rows, self.last_jitter = chol_upper_jitter(self.scale * P, step=step, quantity="P",
+                                                   check_finite=False)
+        D = self._signs @ rows
+        return x + D, D
 
     def __repr__(self) -> str:
         return (

@@ -8,18 +8,47 @@ A controller policy maps observations of ``ntsmc_gym/ArmTracking-v0`` (raw with
 Memory (adaptive weights, filters) is kept per environment of a batch and reset where
 ``episode_start`` is true. ``state`` is not used (the policies are not recurrent in SB3's
 sense); ``predict`` returns ``state`` unchanged (``None`` under ``evaluate_policy``).
+
+Disturbance feed-forward: every config has ``disturbance_feedforward`` (``"auto"`` default,
+``True`` or ``False``). When on, the law's torque gets ``-d̂`` added, ``d̂`` the observation's
+``tau_dist_hat`` (N·m, the joint-torque disturbance estimated by the ``"augmented"`` observer),
+so the plant sees ``τ + d - d̂ ≈ τ``. ``"auto"`` turns it on exactly when the layout has
+``tau_dist_hat`` (an observer that does not estimate it leaves every law as before);
+``True`` without it is a ``ValueError``. The resolved choice is
+:attr:`ControllerPolicy.disturbance_feedforward` and appears in the policy's ``repr``.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import Any, ClassVar
 
 import numpy as np
 
 from ntsmc_gym.spec import ArmTaskSpec, task_spec
 
-__all__ = ["ControllerPolicy", "per_joint", "sig"]
+__all__ = ["DISTURBANCE_KEY", "ControllerPolicy", "per_joint", "resolve_feedforward", "sig"]
+
+#: observation key of the estimated joint-torque disturbance (N·m, n entries)
+DISTURBANCE_KEY = "tau_dist_hat"
+
+
+def resolve_feedforward(value: Any, layout: Any) -> bool:
+    """``disturbance_feedforward`` (``"auto"``, ``True``, ``False``) for an observation
+    ``layout``: whether ``-tau_dist_hat`` is added to the torque. ValueError if invalid, or
+    ``True`` while the layout has no ``tau_dist_hat``."""
+    if not (isinstance(value, bool | np.bool_) or (isinstance(value, str) and value == "auto")):
+        raise ValueError(f"disturbance_feedforward must be 'auto', True or False, got {value!r}")
+    has = DISTURBANCE_KEY in layout
+    if value == "auto":
+        return has
+    if value and not has:
+        raise ValueError(
+            f"disturbance_feedforward=True needs {DISTURBANCE_KEY!r} in the observation (layout "
+            f"keys {sorted(layout)}): wrap the env with ntsmc_gym.wrappers.make_observer(env, "
+            "'augmented')")
+    return bool(value)
 
 
 def sig(x: np.ndarray, a: float) -> np.ndarray:
@@ -82,6 +111,10 @@ class ControllerPolicy:
         self.dt = float(specs.control_dt)
         self.torque_limits = per_joint("torque_limits", specs.torque_limits, self.n)
         self._slices = {k: lay[k] for k in ("q", "dq", "q_ref", "dq_ref", "ddq_ref") if k in lay}
+        #: whether ``-tau_dist_hat`` is added to the torque (the resolved config option)
+        self.disturbance_feedforward = resolve_feedforward(
+            getattr(self.config, "disturbance_feedforward", False), lay)
+        self._dist_slice = lay[DISTURBANCE_KEY] if self.disturbance_feedforward else None
         self._obs_dim = int(specs.obs_dim)
         self._n_envs: int | None = None
         self._sliding: np.ndarray | None = None
@@ -158,7 +191,7 @@ class ControllerPolicy:
         if self._obs_dim is not None and obs.shape[1] != self._obs_dim:
             raise ValueError(f"observation has {obs.shape[1]} entries, the env's layout has "
                              f"{self._obs_dim}")
-        if not np.all(np.isfinite(obs)):
+        if not math.isfinite(np.add.reduce(obs, axis=None)):
             raise ValueError("observation contains non-finite values")
         b = obs.shape[0]
         if self._n_envs != b:
@@ -176,14 +209,20 @@ class ControllerPolicy:
         dq = obs[:, sl["dq"]] if "dq" in sl else None
         tau = self._control(obs[:, sl["q"]], dq, obs[:, sl["q_ref"]], obs[:, sl["dq_ref"]],
                             obs[:, sl["ddq_ref"]])
-        if not np.all(np.isfinite(tau)):
+        if self._dist_slice is not None:
+            tau = tau - obs[:, self._dist_slice]
+        if not math.isfinite(np.add.reduce(tau, axis=None)):
             raise FloatingPointError(f"{type(self).__name__} produced non-finite torques "
                                      f"{tau.tolist()}")
-        action = np.clip(tau / self.torque_limits, -1.0, 1.0).astype(np.float32)
+        action = tau / self.torque_limits
+        np.maximum(action, -1.0, out=action)
+        np.minimum(action, 1.0, out=action)
+        action = action.astype(np.float32)
         return (action[0] if single else action), state
 
     def __call__(self, observation: np.ndarray) -> np.ndarray:
         return self.predict(observation)[0]
 
     def __repr__(self) -> str:
-        return f"{type(self).__name__}({self.config})"
+        ff = "on" if self.disturbance_feedforward else "off"
+        return f"{type(self).__name__}({self.config}, disturbance feed-forward {ff})"

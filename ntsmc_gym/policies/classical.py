@@ -22,12 +22,16 @@ class PDGravityConfig:
     ``omega`` (rad/s) and ``zeta`` set ``K_p = ω² m``, ``K_d = 2ζω m`` with ``m`` the diagonal
     of ``M0(q_home)`` (kg·m²), so that every joint has about the same bandwidth on any arm.
     ``kp`` / ``kd`` (N·m/rad, N·m·s/rad; scalar or (n,)) override them.
+    ``disturbance_feedforward`` (``"auto"``, ``True``, ``False``): add ``−tau_dist_hat`` to the
+    torque; ``"auto"`` = when the observation has it (``ntsmc_gym.policies._base``).
     """
 
     omega: float | tuple[float, ...] = 30.0
     zeta: float | tuple[float, ...] = 1.0
     kp: float | tuple[float, ...] | None = None
     kd: float | tuple[float, ...] | None = None
+    disturbance_feedforward: str | bool = "auto"
+
 
 
 class PDGravityPolicy(ControllerPolicy):
@@ -54,10 +58,15 @@ class PDGravityPolicy(ControllerPolicy):
 
 @dataclass(frozen=True)
 class CTCConfig:
-    """Computed-torque gains: error dynamics ``ë + 2ζω ė + ω² e = 0`` (ω rad/s)."""
+    """Computed-torque gains: error dynamics ``ë + 2ζω ė + ω² e = 0`` (ω rad/s).
+    ``disturbance_feedforward`` (``"auto"``, ``True``, ``False``): add ``−tau_dist_hat`` to the
+    torque; ``"auto"`` = when the observation has it (``ntsmc_gym.policies._base``).
+    """
 
     omega: float | tuple[float, ...] = 30.0
     zeta: float | tuple[float, ...] = 1.0
+    disturbance_feedforward: str | bool = "auto"
+
 
 
 class ComputedTorquePolicy(ControllerPolicy):

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ._base import ControllerPolicy, per_joint
-from .sliding import check_exponents, ntsmc_equivalent, ntsmc_gain, ntsmc_surface
+from .sliding import check_exponents
 
 __all__ = ["NNNTSMCConfig", "NNNTSMCPolicy"]
 
@@ -32,6 +32,8 @@ class NNNTSMCConfig:
     ``s_i``; ``noise_ref`` (rad) ``None`` disables it.
     Sampling: ``eq_limit`` κ caps the equivalent-control acceleration at ``κ |ė| / Δt`` (it
     cannot reverse ė within one control period); ``None`` = the continuous-time law.
+    ``disturbance_feedforward`` (``"auto"``, ``True``, ``False``): add ``−tau_dist_hat`` to the
+    torque; ``"auto"`` = when the observation has it (``ntsmc_gym.policies._base``).
     """
 
     p: int = 5
@@ -51,6 +53,8 @@ class NNNTSMCConfig:
     eq_limit: float | None = 0.5
     noise_ref: float | None = 5.0e-3
     noise_tau: float = 0.1
+    disturbance_feedforward: str | bool = "auto"
+
 
 
 class NNNTSMCPolicy(ControllerPolicy):
@@ -122,12 +126,16 @@ class NNNTSMCPolicy(ControllerPolicy):
         b = c.width * (grid[1] - grid[0])
         self._inv_2b2 = 1.0 / (2.0 * b * b)
         self._scale = np.array([c.e_range, c.de_range])
+        self._scale2 = np.repeat(self._scale, n)  # (2n,): e_range for e, de_range for ė
         self.n_basis = self.centres.shape[0]
         self._W = np.zeros((0, n, self.n_basis))
         self._s_prev = np.zeros((0, n))
         self._ds2 = np.zeros((0, n))
         self._fresh = np.zeros(0, dtype=bool)
+        self._any_fresh = False
         self._ema = min(1.0, self.dt / c.noise_tau)
+        self._beta_over_gamma = self.beta / self.gamma
+        self._gamma_over_beta = self.gamma / self.beta
 
     # ------------------------------------------------------------------ memory
     def _allocate(self, n_envs: int) -> None:
@@ -135,11 +143,13 @@ class NNNTSMCPolicy(ControllerPolicy):
         self._s_prev = np.zeros((n_envs, self.n))
         self._ds2 = np.zeros((n_envs, self.n))
         self._fresh = np.ones(n_envs, dtype=bool)
+        self._any_fresh = True
 
     def _reset_envs(self, mask: np.ndarray) -> None:
         self._W[mask] = 0.0
         self._ds2[mask] = 0.0
         self._fresh[mask] = True
+        self._any_fresh = True
 
     @property
     def weights(self) -> np.ndarray:
@@ -148,40 +158,59 @@ class NNNTSMCPolicy(ControllerPolicy):
 
     def basis(self, e: np.ndarray, de: np.ndarray) -> np.ndarray:
         """RBF activations h(z), (B, n) inputs -> (B, n, n_centres²)."""
-        # separable Gaussians on the grid: h_(jk) = g(e / e_range - c_j) g(ė / de_range - c_k)
-        # (exponents floored at -80: far-away inputs give ~1e-35, never slow subnormals)
-        ge = np.exp(np.maximum(-((e / self._scale[0])[..., None] - self._grid) ** 2
-                               * self._inv_2b2, -80.0))
-        gd = np.exp(np.maximum(-((de / self._scale[1])[..., None] - self._grid) ** 2
-                               * self._inv_2b2, -80.0))
-        return (ge[..., :, None] * gd[..., None, :]).reshape(*e.shape, self.n_basis)
+        # separable Gaussians on the grid: h_(jk) = g(e / e_range - c_j) g(ė / de_range - c_k),
+        # both inputs in one array (B, 2n, n_centres); exponents capped at 80: far-away
+        # inputs give ~1e-35, never slow subnormals
+        n = e.shape[-1]
+        d = (np.concatenate((e, de), axis=-1) / self._scale2)[..., None] - self._grid
+        d *= d
+        d *= self._inv_2b2
+        np.minimum(d, 80.0, out=d)
+        np.negative(d, out=d)
+        g = np.exp(d, out=d)
+        return (g[..., :n, :, None] * g[..., n:, None, :]).reshape(*e.shape, self.n_basis)
 
     # ------------------------------------------------------------------ law
     def _control(self, q, dq, q_d, dq_d, ddq_d):
         c = self.config
         e, de = q - q_d, dq - dq_d
-        s = ntsmc_surface(e, de, self.beta, self.gamma)
+        a = np.abs(de)
+        sgn = np.sign(de)
+        s = e + sgn * a**self.gamma / self.beta  # ntsmc_surface, |ė| shared
         self._sliding = s
         h = self.basis(e, de)
-        nn = np.einsum("bjm,bjm->bj", self._W, h)
-        u_s = nn + self.k_s * s + self.k_r * np.tanh(s / self.phi)
-        a_eq = ntsmc_equivalent(de, self.beta, self.gamma)
+        u_s = np.einsum("bjm,bjm->bj", self._W, h)
+        u_s += self.k_s * s
+        u_s += self.k_r * np.tanh(s / self.phi)
+        # equivalent control (q/p) β sig^{2-γ}(ė), capped at κ|ė|/Δt (both have ė's sign)
+        a_eq = self._beta_over_gamma * a ** (2.0 - self.gamma)
         if c.eq_limit is not None:
-            cap = (c.eq_limit / self.dt) * np.abs(de)
-            a_eq = np.clip(a_eq, -cap, cap)
-        v = ddq_d - a_eq - u_s
+            np.minimum(a_eq, (c.eq_limit / self.dt) * a, out=a_eq)
+        v = ddq_d - sgn * a_eq - u_s
         tau = self.model.inverse_dynamics(q, dq, v)  # M0 v + C0 q̇ + G0 (RNEA)
         # weight law, explicit Euler over one control period, then norm projection
-        n_bar = ntsmc_gain(np.maximum(np.abs(de), c.n_floor), self.beta, self.gamma)
-        gain = np.full_like(s, c.gain)
+        n_bar = self._gamma_over_beta * np.maximum(a, c.n_floor) ** (self.gamma - 1.0)
         if c.noise_ref is not None:
-            ds = np.where(self._fresh[:, None], 0.0, s - self._s_prev)
-            self._ds2 += np.where(self._fresh[:, None], 0.0, self._ema * (ds * ds - self._ds2))
-            gain = gain / (1.0 + self._ds2 / c.noise_ref**2)
-        self._s_prev = s.copy()
-        self._fresh[:] = False
-        g = gain[:, :, None]
-        W = self._W + self.dt * g * (h * (n_bar * s)[:, :, None] - c.sigma * self._W)
-        norm = np.linalg.norm(W, axis=-1, keepdims=True)
-        self._W = W * np.minimum(1.0, c.w_max / np.maximum(norm, 1e-300))
+            if self._any_fresh:  # first step of an episode: no Δs yet
+                fresh = self._fresh[:, None]
+                ds = np.where(fresh, 0.0, s - self._s_prev)
+                self._ds2 += np.where(fresh, 0.0, self._ema * (ds * ds - self._ds2))
+            else:
+                ds = s - self._s_prev
+                self._ds2 += self._ema * (ds * ds - self._ds2)
+            rate = (self.dt * c.gain) / (1.0 + self._ds2 / c.noise_ref**2)
+        else:
+            rate = np.full_like(s, self.dt * c.gain)
+        self._s_prev = s
+        if self._any_fresh:
+            self._fresh[:] = False
+            self._any_fresh = False
+        step = h * (n_bar * s)[:, :, None]
+        if c.sigma > 0.0:
+            step -= c.sigma * self._W
+        W = self._W + rate[:, :, None] * step
+        nrm2 = np.einsum("bjm,bjm->bj", W, W)
+        if nrm2.max() > c.w_max**2:
+            W *= np.minimum(1.0, c.w_max / np.sqrt(np.maximum(nrm2, 1e-300)))[:, :, None]
+        self._W = W
         return tau

@@ -70,11 +70,16 @@ def _switch(s: np.ndarray, mode: str, phi: np.ndarray) -> np.ndarray:
 @dataclass(frozen=True)
 class SMCConfig:
     """Classical SMC: surface ``s = ė + λ e`` (rad/s), gain ``k`` (rad/s²), boundary layer
-    ``phi`` (rad/s) of ``sat(s/φ)``."""
+    ``phi`` (rad/s) of ``sat(s/φ)``.
+    ``disturbance_feedforward`` (``"auto"``, ``True``, ``False``): add ``−tau_dist_hat`` to the
+    torque; ``"auto"`` = when the observation has it (``ntsmc_gym.policies._base``).
+    """
 
     lam: float | tuple[float, ...] = 15.0
     k: float | tuple[float, ...] = 40.0
     phi: float | tuple[float, ...] = 0.3
+    disturbance_feedforward: str | bool = "auto"
+
 
 
 class SMCPolicy(ControllerPolicy):
@@ -106,7 +111,10 @@ class SMCPolicy(ControllerPolicy):
 class NTSMCConfig:
     """NTSMC gains: odd ``p > q`` with ``1 < p/q < 2``; ``beta`` (B = diag β > 0); switching
     gain ``k`` (rad/s²; must exceed the uncertainty ``|M0⁻¹ρ|``); ``switching`` ``"sign"``
-    or ``"sat"`` with boundary layer ``phi`` (rad, units of s)."""
+    or ``"sat"`` with boundary layer ``phi`` (rad, units of s).
+    ``disturbance_feedforward`` (``"auto"``, ``True``, ``False``): add ``−tau_dist_hat`` to the
+    torque; ``"auto"`` = when the observation has it (``ntsmc_gym.policies._base``).
+    """
 
     p: int = 5
     q: int = 3
@@ -114,6 +122,8 @@ class NTSMCConfig:
     k: float | tuple[float, ...] = 40.0
     switching: str = "sign"
     phi: float | tuple[float, ...] = 0.02
+    disturbance_feedforward: str | bool = "auto"
+
 
 
 class NTSMCPolicy(ControllerPolicy):

@@ -1,8 +1,11 @@
 """Gymnasium wrappers that turn noisy joint measurements into state estimates.
 
-All return ``[q_hat, dq_hat, q_ref, dq_ref, ddq_ref]`` (float32) with their own ``obs_layout``.
+All return ``[q_hat, dq_hat, q_ref, dq_ref, ddq_ref]`` (float32) with their own ``obs_layout``;
+:class:`AugmentedUKFObservation` appends ``tau_dist_hat`` (the estimated joint-torque
+disturbance, N·m).
 """
 
+from .augmented import AugmentedUKFObservation
 from .base import EstimatorObservation
 from .factory import OBSERVERS, make_observer
 from .finite_difference import FiniteDifferenceObservation
@@ -17,6 +20,7 @@ from .ukf_observation import (
 
 __all__ = [
     "OBSERVERS",
+    "AugmentedUKFObservation",
     "EstimatorObservation",
     "FiniteDifferenceObservation",
     "OracleUKFObservation",

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import gymnasium as gym
 
+from .augmented import AugmentedUKFObservation
 from .finite_difference import FiniteDifferenceObservation
 from .ukf_observation import OracleUKFObservation, UKFObservation
 
@@ -27,6 +28,7 @@ OBSERVERS: dict[str, Callable[..., gym.Env]] = {
     "fixed": functools.partial(UKFObservation, covariances="fixed"),
     "adaptive": functools.partial(UKFObservation, covariances="adaptive"),
     "oracle": OracleUKFObservation,
+    "augmented": AugmentedUKFObservation,
 }
 
 
@@ -35,7 +37,9 @@ def make_observer(env: gym.Env, name: str | os.PathLike = "adaptive", **kwargs) 
 
     ``"none"`` returns ``env`` unchanged (raw measurements); ``"fd"``
     :class:`FiniteDifferenceObservation`; ``"fixed"`` / ``"adaptive"`` :class:`UKFObservation`;
-    ``"oracle"`` :class:`OracleUKFObservation` (analysis only); any other string or path that
+    ``"oracle"`` :class:`OracleUKFObservation` (analysis only); ``"augmented"``
+    :class:`AugmentedUKFObservation` (also estimates the joint-torque disturbance, adds
+    ``tau_dist_hat`` to the observation); any other string or path that
     ends in ``.json``: a UKF with those tuned covariances.  ``kwargs`` go to the wrapper.
 
     >>> import gymnasium as gym, ntsmc_gym

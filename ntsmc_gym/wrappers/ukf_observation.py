@@ -7,20 +7,27 @@ env measures velocities), additive noise.
 
 Default covariances (``covariances="fixed"`` and the start of ``"adaptive"``):
 
-* **Q** (diagonal): the nominal model misses an unmodelled joint torque of about
-  ``torque_noise_fraction`` (default 10 %) of each torque limit.  Through
+* **Q** (per joint a 2 x 2 block): the nominal model misses an unmodelled joint torque of
+  about ``torque_noise_fraction`` (default 10 %) of each torque limit.  Through
   ``M0(q_home)^-1`` it is an acceleration uncertainty
-  ``sigma_a = sqrt(diag(M0^-1 diag(sigma_tau^2) M0^-1))``; integrated as white acceleration
-  over one control period ``dt``: ``Q_dq = (dt sigma_a)^2``, ``Q_q = (dt^2 / 2 sigma_a)^2``
-  (PUMA 560 at 500 Hz: ``sigma_a`` = 1.2-9.5 rad/s^2).  Why 10 % and not 2-3 %: the
-  ``full`` scenario's payload (1 kg), +20 % link masses, 1 % friction and 3 x 2 %
-  disturbances add up to 5-10 % of the limits, and they are slowly varying biases, not
-  white noise.  With Q too small the adaptive filter blames the model error on the sensor:
-  measured on ``full`` (seeds 1, 2), fraction 0.03 let the Sage-Husa R run to 500-20000x
-  the true variance with 0.1 rad position error, 0.05 still 10-10000x, 0.1 stays within
-  2.5x with 1.5 mrad error.  The price on the pure ``noise`` scenario: velocity RMSE
-  0.035 rad/s instead of 0.014 (finite differences: 0.12).  MCSS tuning exists to do better
-  per scenario.
+  ``sigma_a = sqrt(diag(M0^-1 diag(sigma_tau^2) M0^-1))``, held constant over one control
+  period ``dt`` (discrete white-noise acceleration): the state moves by
+  ``[dt^2/2, dt] a``, so per joint ``Q = sigma_a^2 [[dt^4/4, dt^3/2], [dt^3/2, dt^2]]``
+  (rank 1 per joint: position and velocity noise are fully correlated; the filter accepts a
+  positive semi-definite Q).  Until this release the cross term was dropped (a diagonal Q);
+  ``arm_covariances(..., cross_terms=False)`` still builds that.  At 500 Hz the position
+  entries are tiny next to R, so the change is not measurable in closed loop (PD + gravity,
+  seeds 0-3: velocity RMSE 0.0316 -> 0.0317 rad/s on ``noise``, 0.1102 -> 0.1101 on
+  ``full``; docs/estimation.md).  (PUMA 560 at 500 Hz: ``sigma_a`` = 1.2-9.5 rad/s^2.)
+  Why 10 % and not 2-3 %: the ``full`` scenario's payload (1 kg), +20 % link masses, 1 %
+  friction and 3 x 2 % disturbances add up to 5-10 % of the limits, and they are slowly
+  varying biases, not white noise.  With Q too small the adaptive filter blames the model
+  error on the sensor: measured on ``full`` (seeds 1, 2, diagonal Q), fraction 0.03 let the
+  Sage-Husa R run to 500-20000x the true variance with 0.1 rad position error, 0.05 still
+  10-10000x, 0.1 stays within 2.5x with 1.5 mrad error.  The price on the pure ``noise``
+  scenario: velocity RMSE 0.035 rad/s instead of 0.014 (finite differences: 0.12).  MCSS
+  tuning exists to do better per scenario; the ``"augmented"`` observer (:mod:`.augmented`)
+  estimates the bias instead.
 * **R** (diagonal): a guess of ``position_std = 1e-3`` rad per joint (encoder + noise), and
   ``velocity_std = 0.03`` rad/s when velocities are measured.
 * ``P0``: position variance ``R_q``, velocity variance ``(initial_velocity_std)^2`` with
@@ -43,6 +50,7 @@ Recovery: if a filter step raises :class:`~ntsmc_gym.filters.FilterNumericalErro
 
 from __future__ import annotations
 
+import math
 import os
 from pathlib import Path
 from typing import Any
@@ -87,10 +95,16 @@ def arm_covariances(
     torque_noise_fraction: float = 0.1,
     position_std: float = 1e-3,
     velocity_std: float = 0.03,
+    cross_terms: bool = True,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Default diagonal ``(Q (2n, 2n), R (n or 2n, n or 2n))`` from the nominal ``model``
+    """Default ``(Q (2n, 2n), R (n or 2n, n or 2n))`` from the nominal ``model``
     (a :class:`~ntsmc_gym.dynamics.NominalModel`), torque limits (N·m), a representative
-    configuration (rad) and the control period (s); see the module doc for the reasoning."""
+    configuration (rad) and the control period (s); see the module doc for the reasoning.
+
+    ``Q`` is the discrete white-noise-acceleration block per joint,
+    ``sigma_a^2 [[dt^4/4, dt^3/2], [dt^3/2, dt^2]]`` in the state order ``[q, dq]``
+    (``cross_terms=False``: its diagonal only, the behaviour before the fix). ``R`` is
+    diagonal."""
     for name, v in (("torque_noise_fraction", torque_noise_fraction),
                     ("position_std", position_std), ("velocity_std", velocity_std),
                     ("control_dt", control_dt)):
@@ -99,9 +113,12 @@ def arm_covariances(
     n = model.n
     sig_tau = torque_noise_fraction * np.asarray(torque_limits, dtype=float)
     Minv = np.linalg.inv(model.mass_matrix(np.asarray(q_home, dtype=float)))
-    sig_a = np.sqrt(np.diag(Minv @ np.diag(sig_tau**2) @ Minv.T))
+    var_a = np.diag(Minv @ np.diag(sig_tau**2) @ Minv.T)
     dt = float(control_dt)
-    Q = np.diag(np.concatenate([(0.5 * dt * dt * sig_a) ** 2, (dt * sig_a) ** 2]))
+    Q = np.diag(np.concatenate([0.25 * dt**4 * var_a, dt**2 * var_a]))
+    if cross_terms:
+        idx = np.arange(n)
+        Q[idx, n + idx] = Q[n + idx, idx] = 0.5 * dt**3 * var_a
     r = [position_std**2] * n + ([velocity_std**2] * n if measure_velocity else [])
     return Q, np.diag(r)
 
@@ -113,6 +130,7 @@ def default_covariances(
     position_std: float = 1e-3,
     velocity_std: float = 0.03,
     measure_velocity: bool | None = None,
+    cross_terms: bool = True,
 ) -> tuple[np.ndarray, np.ndarray]:
     """:func:`arm_covariances` for an ``ArmTracking-v0`` env (at the robot's home pose)."""
     spec = task_spec(env)
@@ -121,7 +139,8 @@ def default_covariances(
     return arm_covariances(spec.nominal_model(), spec.torque_limits, spec.home, spec.control_dt,
                            measure_velocity=measure_velocity,
                            torque_noise_fraction=torque_noise_fraction,
-                           position_std=position_std, velocity_std=velocity_std)
+                           position_std=position_std, velocity_std=velocity_std,
+                           cross_terms=cross_terms)
 
 
 def _as_matrix(name: str, value: Any, dim: int) -> np.ndarray:
@@ -132,6 +151,13 @@ def _as_matrix(name: str, value: Any, dim: int) -> np.ndarray:
         raise ValueError(f"{name} must have shape ({dim},) (diagonal) or ({dim}, {dim}), "
                          f"got {arr.shape}")
     return arr
+
+
+def _positive(name: str, v: Any) -> float:
+    if isinstance(v, bool) or not isinstance(v, int | float | np.floating) or not (
+            np.isfinite(v) and v > 0):
+        raise ValueError(f"{name} must be a positive finite number, got {v!r}")
+    return float(v)
 
 
 class UKFObservation(EstimatorObservation):
@@ -192,9 +218,9 @@ class UKFObservation(EstimatorObservation):
             velocity_std=velocity_std)
         super().__init__(env)
         n = self.n
-        self.dim_x = 2 * n
+        self.dim_x = 2 * n + self._extra_dim()
         self.dim_z = 2 * n if self.measures_velocity else n
-        Q0, R0 = default_covariances(env, torque_noise_fraction=torque_noise_fraction,
+        Qx, R0 = default_covariances(env, torque_noise_fraction=torque_noise_fraction,
                                      position_std=position_std, velocity_std=velocity_std,
                                      measure_velocity=self.measures_velocity)
         self.tuned = None
@@ -205,9 +231,9 @@ class UKFObservation(EstimatorObservation):
         ):
             self.mode = "tuned"
             self.tuned = load_tuned_covariances(covariances)
-            if self.tuned.Q_diag.size != self.dim_x:
+            if self.tuned.Q_diag.size != 2 * n:
                 raise ValueError(f"{covariances}: Q_diag has {self.tuned.Q_diag.size} entries, "
-                                 f"this env needs {self.dim_x}")
+                                 f"this env needs {2 * n}")
             if self.tuned.R_diag.size != self.dim_z:
                 raise ValueError(f"{covariances}: R_diag has {self.tuned.R_diag.size} entries, "
                                  f"this env measures {self.dim_z} channels")
@@ -215,15 +241,13 @@ class UKFObservation(EstimatorObservation):
             if Path(str(self.tuned.robot)).stem != robot:
                 gym.logger.warn(f"covariances in {covariances} were tuned on robot "
                                 f"{self.tuned.robot!r}, this env uses {robot!r}")
-            Q0, R0 = np.diag(self.tuned.Q_diag), np.diag(self.tuned.R_diag)
+            Qx, R0 = np.diag(self.tuned.Q_diag), np.diag(self.tuned.R_diag)
         else:
             raise ValueError(f"covariances must be 'adaptive', 'fixed' or a JSON path, "
                              f"got {covariances!r}")
-        self._Q0 = _as_matrix("Q", Q, self.dim_x) if Q is not None else Q0
+        self._Q0 = _as_matrix("Q", Q, self.dim_x) if Q is not None else self._default_Q(Qx)
         self._R0 = _as_matrix("R", R, self.dim_z) if R is not None else R0
-        if not (np.isfinite(P0_velocity_std) and P0_velocity_std > 0):
-            raise ValueError(f"P0_velocity_std must be > 0, got {P0_velocity_std!r}")
-        self._p0_vel = float(P0_velocity_std)
+        self._p0_vel = _positive("P0_velocity_std", P0_velocity_std)
         estimator = None
         if self.mode == "adaptive":
             estimator = noise_estimator if noise_estimator is not None else (
@@ -233,28 +257,42 @@ class UKFObservation(EstimatorObservation):
             raise ValueError("noise_estimator is only used with covariances='adaptive'")
         self.model = self.task_spec.nominal_model()
         self.points = MerweScaledSigmaPoints(self.dim_x, alpha, beta, kappa)
-        dt = self.control_dt
-        model = self.model
+        # z = the leading dim_z states (q, or [q, dq]): a linear measurement, whose unscented
+        # transform is exact, so the filter updates from (x, P) directly (H = [I 0])
+        H = np.eye(self.dim_z, self.dim_x)
+        self._fx = self._process_model()
+        # validates Q/R (ValueError naming them) once, at construction
+        self.ukf = UnscentedKalmanFilter(self._fx, None, self.points, self._Q0, self._R0,
+                                         np.zeros(self.dim_x), self._P0(),
+                                         noise_estimator=estimator, H=H)
+        self.n_reinit = 0
+        self._last_tail = np.zeros(self.dim_x - n)  # last finite [dq, extra state]
+
+    # ------------------------------------------------------- subclass hooks
+    def _extra_dim(self) -> int:
+        """State entries after ``[q, dq]`` (0 here)."""
+        return 0
+
+    def _default_Q(self, Qx: np.ndarray) -> np.ndarray:
+        """The process noise ``(L, L)`` from the ``[q, dq]`` block (default or tuned)."""
+        return Qx
+
+    def _process_model(self) -> Any:
+        """``fx(X, tau)``: the nominal model over one control period on the whole batch."""
+        n, dt, model = self.n, self.control_dt, self.model
+        tb = np.empty((self.points.num_sigmas(), n))  # per-point torques (reused buffer)
 
         def fx(X: np.ndarray, tau: np.ndarray) -> np.ndarray:
-            tb = np.broadcast_to(tau, (X.shape[0], n))
+            tb[:] = tau
             q, dq = model.step(X[:, :n], X[:, n:], tb, dt)
-            return np.concatenate([q, dq], axis=1)
+            return np.concatenate((q, dq), axis=1)
 
-        if self.measures_velocity:
-            def hx(X: np.ndarray) -> np.ndarray:
-                return X
-        else:
-            def hx(X: np.ndarray) -> np.ndarray:
-                return X[:, :n]
+        return fx
 
-        self._fx, self._hx = fx, hx
-        x0 = np.zeros(self.dim_x)
-        # validates Q/R (ValueError naming them) once, at construction
-        self.ukf = UnscentedKalmanFilter(fx, hx, self.points, self._Q0, self._R0, x0,
-                                         self._P0(), noise_estimator=estimator)
-        self.n_reinit = 0
-        self._last_dq = np.zeros(n)
+    def _estimate(self) -> tuple[np.ndarray, ...]:
+        """The published estimate ``(q_hat, dq_hat, *extras)`` from the filter state."""
+        x, n = self.ukf.x, self.n
+        return x[:n], x[n : 2 * n]
 
     # ----------------------------------------------------------------- filter
     def _P0(self) -> np.ndarray:
@@ -263,49 +301,51 @@ class UKFObservation(EstimatorObservation):
         rv = np.diag(self._R0)[n:] if self.measures_velocity else np.full(n, self._p0_vel**2)
         return np.diag(np.concatenate([rq, rv]))
 
-    def _x0(self, z: np.ndarray, dq: np.ndarray) -> np.ndarray:
+    def _x0(self, z: np.ndarray, tail: np.ndarray) -> np.ndarray:
+        """Initial mean from a measurement and ``tail`` (``[dq, extra state]`` fallback)."""
         n = self.n
-        return np.concatenate([z[:n], z[n:] if self.measures_velocity else dq])
+        if self.measures_velocity:
+            return np.concatenate([z[:n], z[n:], tail[n:]])
+        return np.concatenate([z[:n], tail])
 
-    def _reinit(self, z: np.ndarray, dq: np.ndarray) -> None:
+    def _reinit(self, z: np.ndarray, tail: np.ndarray) -> None:
         self.ukf.Q = self._Q0
         self.ukf.R = self._R0
-        self.ukf.reset(self._x0(z, dq), self._P0())
+        self.ukf.reset(self._x0(z, tail), self._P0())
 
     def _info(self, reinit: bool) -> dict[str, Any]:
         u = self.ukf
-        return {"P_diag": np.diag(u.P).copy(), "R": u.R.copy(), "Q": u.Q.copy(),
+        return {"P_diag": u.P.diagonal().copy(), "R": u.R.copy(), "Q": u.Q.copy(),
                 "nis": float(u.nis), "reinitialized": reinit}
 
     def _before_update(self, info: dict) -> None:
         """Hook for subclasses (the oracle sets R here)."""
 
-    def _start(self, z: np.ndarray, info: dict) -> tuple[np.ndarray, np.ndarray]:
+    def _start(self, z: np.ndarray, info: dict) -> tuple[np.ndarray, ...]:
         z = np.nan_to_num(z)
-        self._reinit(z, np.zeros(self.n))
+        self._reinit(z, np.zeros(self.dim_x - self.n))
         self._before_update(info)
         info["ukf"] = self._info(False)
-        self._last_dq = self.ukf.x[self.n:].copy()
-        return self.ukf.x[: self.n], self.ukf.x[self.n:]
+        self._last_tail = self.ukf.x[self.n:].copy()
+        return self._estimate()
 
-    def _advance(self, z: np.ndarray, tau: np.ndarray, info: dict
-                 ) -> tuple[np.ndarray, np.ndarray]:
+    def _advance(self, z: np.ndarray, tau: np.ndarray, info: dict) -> tuple[np.ndarray, ...]:
         reinit = False
-        finite = bool(np.isfinite(z).all() and np.isfinite(tau).all())
+        finite = math.isfinite(np.add.reduce(z) + np.add.reduce(tau))
         try:
             self.ukf.predict(tau if finite else np.zeros(self.n))
             self._before_update(info)
             if finite:
-                self.ukf.update(z)
+                self.ukf.update(z, check=False)  # a finite float (m,): checked above
         except FilterNumericalError:
             reinit = True
             self.n_reinit += 1
-            self._reinit(np.nan_to_num(z), self._last_dq)
+            self._reinit(np.nan_to_num(z), self._last_tail)
             self._before_update(info)
-        if np.isfinite(self.ukf.x).all():
-            self._last_dq = self.ukf.x[self.n:].copy()
+        # the filter's state is finite here (its steps raise otherwise), keep it for recovery
+        self._last_tail = self.ukf.x[self.n:]
         info["ukf"] = self._info(reinit)
-        return self.ukf.x[: self.n], self.ukf.x[self.n:]
+        return self._estimate()
 
 
 class OracleUKFObservation(UKFObservation):
