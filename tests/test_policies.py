@@ -65,14 +65,17 @@ def run_episode(env, policy, seed):
 def test_evaluate_policy_runs_every_policy_on_a_vec_env():
     venv = DummyVecEnv([lambda: Monitor(make_env(measure_velocity=True, episode_seconds=0.5))] * 2)
     try:
-        assert available_policies() == ["pd", "ctc", "smc", "ntsmc", "ntsmc-sat", "nn-ntsmc"]
+        assert available_policies() == ["pd", "ctc", "smc", "ntsmc", "ntsmc-sat", "nn-ntsmc",
+                                        "pid", "sta", "zero", "nn-off"]
         for name in available_policies():
+            if name == "zero":  # the sanity row does not track (tests/test_new_controllers.py)
+                continue
             policy = make_policy(name, venv)  # built from the VecEnv itself
             mean, std = evaluate_policy(policy, venv, n_eval_episodes=2, deterministic=True)
             # reward = exp(-||e|| / 0.1) - small effort term: near 1 only if tracking works
             assert np.isfinite(mean) and mean > 0.8 * 250, (name, mean)
             assert policy.n_envs == 2
-            if name in ("pd", "ctc"):
+            if name in ("pd", "ctc", "pid"):
                 assert policy.sliding_variable is None
             else:
                 assert policy.sliding_variable.shape == (2, 6)
@@ -104,6 +107,9 @@ def test_single_and_batch_shapes_and_dtype():
 def test_missing_velocity_is_a_clear_error():
     env = make_env()  # positions only, no observer
     for name in available_policies():
+        if name == "zero":  # needs no velocity
+            make_policy(name, env)
+            continue
         with pytest.raises(ValueError, match="measure_velocity=True"):
             make_policy(name, env)
     with pytest.raises(ValueError, match="unknown policy"):
@@ -303,6 +309,9 @@ def test_disturbance_feedforward_cancels_the_estimate_and_is_stated():
     d_hat = 0.01 * tau_max * np.array([1.0, -1.0, 0.5, -0.5, 0.2, -0.2])
     obs[lay["tau_dist_hat"]] = d_hat
     for name in available_policies():
+        if name == "zero":  # no feed-forward option: zero torque stays zero
+            assert not make_policy(name, aug).disturbance_feedforward
+            continue
         on, off = make_policy(name, aug), make_policy(name, aug, disturbance_feedforward=False)
         assert on.disturbance_feedforward and not off.disturbance_feedforward
         assert "disturbance feed-forward on" in repr(on)

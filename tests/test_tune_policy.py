@@ -24,6 +24,7 @@ from ntsmc_gym.apps.tuning import (
     save_gains,
     tune_policy,
 )
+from ntsmc_gym.apps.tuning.policy import UNTUNABLE
 from ntsmc_gym.policies import POLICIES, make_policy
 from ntsmc_gym.rollout import make_env, rollout
 
@@ -49,7 +50,7 @@ def independent_cost(policy: str, params: dict, seeds=(1000,), seconds=0.3,
 
 
 def test_every_policy_has_a_search_space_over_its_config() -> None:
-    assert set(SEARCH_SPACES) == set(POLICIES)
+    assert set(SEARCH_SPACES) == set(POLICIES) - set(UNTUNABLE)
     for name, space in SEARCH_SPACES.items():
         cls, fixed = POLICIES[name]
         fields = {f.name for f in dataclasses.fields(cls.config_class)}

@@ -32,6 +32,8 @@ class NNNTSMCConfig:
     ``s_i``; ``noise_ref`` (rad) ``None`` disables it.
     Sampling: ``eq_limit`` κ caps the equivalent-control acceleration at ``κ |ė| / Δt`` (it
     cannot reverse ė within one control period); ``None`` = the continuous-time law.
+    ``learn``: ``False`` disables the network (``Ŵ ≡ 0``, no weight update): the ablation
+    ``nn-off`` = the same surface, equivalent control and robust term without learning.
     ``disturbance_feedforward`` (``"auto"``, ``True``, ``False``): add ``−tau_dist_hat`` to the
     torque; ``"auto"`` = when the observation has it (``ntsmc_gym.policies._base``).
     """
@@ -53,6 +55,7 @@ class NNNTSMCConfig:
     eq_limit: float | None = 0.5
     noise_ref: float | None = 5.0e-3
     noise_tau: float = 0.1
+    learn: bool = True
     disturbance_feedforward: str | bool = "auto"
 
 
@@ -105,6 +108,8 @@ class NNNTSMCPolicy(ControllerPolicy):
         self.k_s = per_joint("k_s", c.k_s, n, allow_zero=True)
         self.k_r = per_joint("k_r", c.k_r, n, allow_zero=True)
         self.phi = per_joint("phi", c.phi, n)
+        if not isinstance(c.learn, bool | np.bool_):
+            raise ValueError(f"learn must be True or False, got {c.learn!r}")
         if isinstance(c.n_centres, bool) or not isinstance(c.n_centres, int) or c.n_centres < 2:
             raise ValueError(f"n_centres must be an integer >= 2, got {c.n_centres!r}")
         if c.noise_ref is not None and not (np.isfinite(c.noise_ref) and c.noise_ref > 0):
@@ -178,9 +183,12 @@ class NNNTSMCPolicy(ControllerPolicy):
         sgn = np.sign(de)
         s = e + sgn * a**self.gamma / self.beta  # ntsmc_surface, |ė| shared
         self._sliding = s
-        h = self.basis(e, de)
-        u_s = np.einsum("bjm,bjm->bj", self._W, h)
-        u_s += self.k_s * s
+        if c.learn:
+            h = self.basis(e, de)
+            u_s = np.einsum("bjm,bjm->bj", self._W, h)
+            u_s += self.k_s * s
+        else:  # nn-off: the network is disabled, Ŵ stays 0
+            u_s = self.k_s * s
         u_s += self.k_r * np.tanh(s / self.phi)
         # equivalent control (q/p) β sig^{2-γ}(ė), capped at κ|ė|/Δt (both have ė's sign)
         a_eq = self._beta_over_gamma * a ** (2.0 - self.gamma)
@@ -188,6 +196,8 @@ class NNNTSMCPolicy(ControllerPolicy):
             np.minimum(a_eq, (c.eq_limit / self.dt) * a, out=a_eq)
         v = ddq_d - sgn * a_eq - u_s
         tau = self.model.inverse_dynamics(q, dq, v)  # M0 v + C0 q̇ + G0 (RNEA)
+        if not c.learn:
+            return tau
         # weight law, explicit Euler over one control period, then norm projection
         n_bar = self._gamma_over_beta * np.maximum(a, c.n_floor) ** (self.gamma - 1.0)
         if c.noise_ref is not None:

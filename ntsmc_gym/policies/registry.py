@@ -5,9 +5,10 @@ from __future__ import annotations
 from typing import Any
 
 from ._base import ControllerPolicy
-from .classical import ComputedTorquePolicy, PDGravityPolicy
+from .classical import ComputedTorquePolicy, PDGravityPolicy, PIDGravityPolicy, ZeroTorquePolicy
 from .nn_ntsmc import NNNTSMCPolicy
 from .sliding import NTSMCPolicy, SMCPolicy
+from .supertwisting import SuperTwistingPolicy
 
 __all__ = ["POLICIES", "available_policies", "make_policy"]
 
@@ -19,6 +20,10 @@ POLICIES: dict[str, tuple[type[ControllerPolicy], dict[str, Any]]] = {
     "ntsmc": (NTSMCPolicy, {"switching": "sign"}),
     "ntsmc-sat": (NTSMCPolicy, {"switching": "sat"}),
     "nn-ntsmc": (NNNTSMCPolicy, {}),
+    "pid": (PIDGravityPolicy, {}),
+    "sta": (SuperTwistingPolicy, {}),
+    "zero": (ZeroTorquePolicy, {}),
+    "nn-off": (NNNTSMCPolicy, {"learn": False}),
 }
 
 

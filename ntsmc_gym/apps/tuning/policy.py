@@ -13,6 +13,12 @@ the config's default. Units as in :mod:`ntsmc_gym.policies` (e = q − q_d in ra
 ``ntsmc-sat``           as ``ntsmc`` plus ``phi`` 0.001-0.5 rad (boundary layer), log
 ``nn-ntsmc``            ``beta`` 2-300, ``k_s`` 50-5e4 1/s² (linear robust term), ``k_r``
                         0.1-100 rad/s² (tanh term), ``gain`` 1e3-1e8 (learning rate Γ), log
+``nn-off``              as ``nn-ntsmc`` without ``gain`` (the network is disabled)
+``pid``                 ``omega`` 3-100 rad/s (log), ``zeta`` 0.3-2 (linear), ``ki_ratio``
+                        0.01-1 (K_i = ki_ratio·ω·K_p; log)
+``sta``                 ``lam`` 1-300 1/s (surface slope), ``k1`` 0.1-1000
+                        rad^½/s^{3/2}, ``k2`` 1-1e5 rad/s³ (super-twisting gains), all log
+``zero``                nothing to tune (:data:`UNTUNABLE`): tune-policy refuses it
 ======================  ==================================================================
 
 Cost of a candidate: the mean over the training seeds of
@@ -94,10 +100,20 @@ SEARCH_SPACES: dict[str, tuple[GainRange, ...]] = {
     "ntsmc-sat": (GainRange("beta", 1.0, 300.0), _K, GainRange("phi", 1e-3, 0.5)),
     "nn-ntsmc": (GainRange("beta", 2.0, 300.0), GainRange("k_s", 50.0, 5e4),
                  GainRange("k_r", 0.1, 100.0), GainRange("gain", 1e3, 1e8)),
+    "nn-off": (GainRange("beta", 2.0, 300.0), GainRange("k_s", 50.0, 5e4),
+               GainRange("k_r", 0.1, 100.0)),
+    "pid": (_OMEGA, _ZETA, GainRange("ki_ratio", 0.01, 1.0)),
+    "sta": (GainRange("lam", 1.0, 300.0), GainRange("k1", 0.1, 1000.0),
+            GainRange("k2", 1.0, 1e5)),
 }
+#: policies with no gains (not in :data:`SEARCH_SPACES`) -> why tune-policy refuses them
+UNTUNABLE: dict[str, str] = {"zero": "the zero-torque law has no gains"}
 
 
 def _space(policy: str) -> tuple[GainRange, ...]:
+    if policy in UNTUNABLE:
+        raise ValueError(f"policy {policy!r} cannot be tuned: {UNTUNABLE[policy]}; tunable "
+                         f"policies: {list(SEARCH_SPACES)}")
     if policy not in SEARCH_SPACES:
         raise ValueError(f"unknown policy {policy!r}: expected one of {list(SEARCH_SPACES)}")
     return SEARCH_SPACES[policy]
