@@ -23,7 +23,7 @@ from .summary import format_table, paired_table, summary_table
 __all__ = ["markdown_report"]
 
 
-def _git_revision() -> str:
+def git_revision() -> str:
     """``<commit>`` (+ ``, uncommitted changes in ntsmc_gym/``) of the package's checkout."""
     import subprocess
 
@@ -41,7 +41,9 @@ def _git_revision() -> str:
 def markdown_report(rows: Sequence[Mapping[str, Any]], policies: Sequence[str],
                     scenarios: Sequence[str], settings: EvalSettings, seeds: Sequence[int],
                     command: str, wall_time_s: float, images: Mapping[str, Sequence[str]],
-                    workers: int) -> str:
+                    workers: int, revision: str | None = None) -> str:
+    """The report; ``revision`` is the code's revision when the run *started*
+    (:func:`git_revision`; taken now if ``None``)."""
     summary = summary_table(rows, policies, scenarios)
     secs = settings.episode_seconds
     lines = [
@@ -50,7 +52,7 @@ def markdown_report(rows: Sequence[Mapping[str, Any]], policies: Sequence[str],
         f"Produced by `{command}` in {wall_time_s:.0f} s of wall time ({workers} worker"
         f"{'s' if workers > 1 else ''}, {platform.processor() or platform.machine()}, "
         f"{os.cpu_count()} CPUs, Python {sys.version.split()[0]}), "
-        f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, {_git_revision()}.",
+        f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, {revision or git_revision()}.",
         "",
         f"- Robot `{settings.robot}`; observer `{settings.observer}` for every policy (the "
         "same state estimator for all, so the comparison is fair).",

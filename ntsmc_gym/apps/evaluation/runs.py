@@ -22,7 +22,7 @@ from ntsmc_gym.spec import task_spec
 from .episodes import EpisodeTask, EvalSettings, make_env, run_tasks
 from .files import write_csv, write_json
 from .predictors import describe_policy, make_predictor, resolve_gains, validate_policy_name
-from .report import markdown_report
+from .report import git_revision, markdown_report
 from .summary import METRICS, format_table, summary_table
 
 __all__ = ["compare_command", "evaluate_command", "render_first_episode"]
@@ -135,6 +135,7 @@ def evaluate_command(policy: str, scenario: str, episodes: int, seed: int,
     seeds = list(range(seed, seed + episodes))
     tasks = [EpisodeTask(policy, scenario, s, settings, keep_trace=(i == 0), label=label)
              for i, s in enumerate(seeds)]
+    revision = git_revision()
     t0 = time.perf_counter()
     res = run_tasks(tasks, workers, progress=None if quiet else _progress(f"evaluate {label}"))
     rows = [m for m, _ in res]
@@ -152,7 +153,7 @@ def evaluate_command(policy: str, scenario: str, episodes: int, seed: int,
             images[scenario].append("episode.gif")
         wall = time.perf_counter() - t0
         report = markdown_report(rows, [label], [scenario], settings, seeds, command, wall,
-                                 images, workers)
+                                 images, workers, revision)
         atomic_write_text(staging / "report.md", report + "\n")
         write_json({"command": command, "policy": policy, "scenario": scenario, "seeds": seeds,
                     "settings": _settings_dict(settings), "wall_time_s": wall, "rows": rows,
@@ -185,6 +186,7 @@ def compare_command(policies: Sequence[str], scenarios: Sequence[str], episodes:
     tasks = [EpisodeTask(p, sc, s, settings, keep_trace=(i == 0), label=lab)
              for sc in scenarios for p, lab in zip(policies, labels, strict=True)
              for i, s in enumerate(seeds)]
+    revision = git_revision()
     t0 = time.perf_counter()
     res = run_tasks(tasks, workers, progress=None if quiet else _progress("compare"))
     rows = [m for m, _ in res]
@@ -203,7 +205,7 @@ def compare_command(policies: Sequence[str], scenarios: Sequence[str], episodes:
         images["_all"] = ["comparison.png", "pareto.png"]
         wall = time.perf_counter() - t0
         report = markdown_report(rows, labels, scenarios, settings, seeds, command, wall,
-                                 images, workers)
+                                 images, workers, revision)
         atomic_write_text(staging / "report.md", report + "\n")
         write_json({"command": command, "policies": list(policies), "scenarios": list(scenarios),
                     "seeds": seeds, "settings": _settings_dict(settings), "wall_time_s": wall,

@@ -63,7 +63,8 @@ def pm(cell: Mapping[str, Any], key: str) -> str:
 def format_table(summary: Mapping[str, Mapping[str, Any]], policies: Sequence[str],
                  markdown: bool = True) -> str:
     """One scenario's table, policies as rows, ``mean ± std`` per metric."""
-    heads = ["policy"] + [f"{h} ({u})" for h, u, _ in METRICS.values()] + ["ended early"]
+    heads = (["policy"] + [f"{h} ({u})" if u else h for h, u, _ in METRICS.values()]
+             + ["ended early"])
     body = []
     for pol in policies:
         c = summary[pol]
