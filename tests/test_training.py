@@ -7,6 +7,7 @@ import argparse
 import base64
 import json
 import math
+import os
 import re
 import shutil
 import zipfile
@@ -255,11 +256,12 @@ def test_command_line_and_portable_paths(tmp_path, monkeypatch):
     assert train_command_line(cfg) == (
         "ntsmc-gym train --algo ppo --scenario full --observer adaptive --timesteps 200000 "
         "--n-envs 2 --seed 0 --hyperparam gamma=0.999 --out runs/ppo")
+    elsewhere = os.sep + "elsewhere"  # an absolute path of another machine
     tuned = TrainConfig(algo="sac", out="runs/sac", timesteps=10,
-                        observer="/elsewhere/tuned.json", robot="/elsewhere/arm.urdf")
+                        observer=f"{elsewhere}/tuned.json", robot=f"{elsewhere}/arm.urdf")
     assert tuned.portable()["observer"] == "tuned.json"
     assert "--observer tuned.json --robot arm.urdf" in train_command_line(tuned)
-    assert portable_path("/elsewhere/x/run") == "run"
+    assert portable_path(f"{elsewhere}/x/run") == "run"
     assert portable_path("a/../b") == "b" and portable_path(None) is None
 
 

@@ -7,8 +7,8 @@ import math
 import shlex
 from collections.abc import Sequence
 
-__all__ = ["add_env_arguments", "command_line", "csv_list", "nonnegative_int", "positive_float",
-           "positive_int"]
+__all__ = ["add_env_arguments", "add_gains_argument", "command_line", "csv_list",
+           "nonnegative_int", "positive_float", "positive_int"]
 
 
 def csv_list(text: str) -> list[str]:
@@ -47,6 +47,14 @@ def positive_float(text: str) -> float:
     if not (v > 0 and math.isfinite(v)):
         raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
     return v
+
+
+def add_gains_argument(p: argparse.ArgumentParser) -> None:
+    """``--gains tuned|default|DIR`` (evaluate, compare)."""
+    p.add_argument("--gains", default="tuned",
+                   help="controller gains: tuned (the shipped tuned files where they exist, "
+                        "else the defaults; default), default, or a directory of gains files "
+                        "<robot>_<scenario>_<policy>.json")
 
 
 def add_env_arguments(p: argparse.ArgumentParser) -> None:

@@ -7,7 +7,7 @@ import os
 
 from ntsmc_gym.apps.errors import user_errors
 
-from ._common import add_env_arguments, command_line, csv_list, positive_int
+from ._common import add_env_arguments, add_gains_argument, command_line, csv_list, positive_int
 
 NAME = "compare"
 HELP = "every policy on every scenario with the same seeds (Markdown report, plots)"
@@ -29,10 +29,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="2 episodes of 2 s per cell unless given: a few minutes")
     p.add_argument("--out", default="results/compare",
                    help="output directory (results/compare), replaced whole")
-    p.add_argument("--gains", default="tuned",
-                   help="controller gains: tuned (the shipped tuned files where they exist, "
-                        "else the defaults; default), default, or a directory of gains files "
-                        "<robot>_<scenario>_<policy>.json")
+    add_gains_argument(p)
     add_env_arguments(p)
 
 

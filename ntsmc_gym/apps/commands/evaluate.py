@@ -6,7 +6,7 @@ import argparse
 
 from ntsmc_gym.apps.errors import user_errors
 
-from ._common import add_env_arguments, command_line, positive_int
+from ._common import add_env_arguments, add_gains_argument, command_line, positive_int
 
 NAME = "evaluate"
 HELP = "run one policy over seeds on one scenario (table, report, plots)"
@@ -24,10 +24,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="output directory (results/evaluate), replaced whole")
     p.add_argument("--render", action="store_true",
                    help="also write a GIF of the first episode (render_mode='rgb_array')")
-    p.add_argument("--gains", default="tuned",
-                   help="controller gains: tuned (the shipped tuned files where they exist, "
-                        "else the defaults; default), default, or a directory of gains files "
-                        "<robot>_<scenario>_<policy>.json")
+    add_gains_argument(p)
     add_env_arguments(p)
 
 
