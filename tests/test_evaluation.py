@@ -310,3 +310,26 @@ def test_gains_resolution_tuned_default_and_directory(tmp_path):
                                                                  gains="default")))
     assert a["gains"] == path.name and b["gains"] == "default"
     assert a["rmse"] != b["rmse"]  # the file's gains were used
+
+
+def test_findings_judge_separation_by_the_paired_ratio():
+    """Seeds differ a lot in difficulty, so mean ± std overlap, but per seed the policy is
+    always 1.3x worse: the finding must not call that 'not separated'."""
+    from ntsmc_gym.apps.evaluation.findings import findings
+    from ntsmc_gym.apps.evaluation.summary import METRICS, summary_table
+
+    rng = np.random.default_rng(0)
+    base = rng.uniform(1e-3, 5e-3, size=12)
+    rows = []
+    for s, b in enumerate(base):
+        for pol, v in (("nn-ntsmc", b), ("ctc", 1.3 * b)):
+            row = {k: 1.0 for k in METRICS}
+            row.update({"policy": pol, "scenario": "full", "seed": s, "rmse": v,
+                        "max_abs_error": v, "steps": 10, "planned_steps": 10,
+                        "terminated": False, "settled": True})
+            rows.append(row)
+    summary = summary_table(rows, ["ctc", "nn-ntsmc"], ["full"])
+    paired = " ".join(findings(summary, ["ctc", "nn-ntsmc"], ["full"], rows=rows))
+    unpaired = " ".join(findings(summary, ["ctc", "nn-ntsmc"], ["full"]))
+    assert "ctc 1.30×" in paired and "not separated" not in paired
+    assert "RMSE difference not separated" in unpaired  # the old rule would say otherwise

@@ -7,6 +7,7 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 from .predictors import RL_BASELINES
+from .stats import paired_ratio
 from .summary import pm as _pm
 
 __all__ = ["findings"]
@@ -20,16 +21,35 @@ def _ratio_text(a: float, b: float) -> str:
     return f"{r:.2f}× of NN-NTSMC's" if r < 1 else f"{r:.1f}× NN-NTSMC's"
 
 
-def _clear(ca: Mapping[str, Any], cb: Mapping[str, Any], key: str) -> bool:
-    """Difference of means larger than the sum of the two stds (clearly separated)."""
+def _clear(ca: Mapping[str, Any], cb: Mapping[str, Any], key: str,
+           pairs: tuple[list[float], list[float]] | None = None) -> bool:
+    """Clearly separated: with per-seed ``pairs`` (values, reference) the paired ratio's
+    bootstrap 95 % CI excludes 1 (:func:`~.stats.paired_ratio`); without them the difference
+    of the means exceeds the sum of the two stds."""
+    if pairs is not None:
+        res = paired_ratio(*pairs)
+        if math.isfinite(res["lo"]):
+            return res["hi"] < 1.0 or res["lo"] > 1.0
     a, b = ca[key], cb[key]
     vals = (a["mean"], b["mean"], a["std"], b["std"])
     return all(math.isfinite(v) for v in vals) and abs(a["mean"] - b["mean"]) > a["std"] + b["std"]
 
 
+def _pairs(rows: Sequence[Mapping[str, Any]] | None, scenario: str, policy: str,
+           reference: str, key: str) -> tuple[list[float], list[float]] | None:
+    """Per-seed ``key`` of ``policy`` and ``reference`` on the seeds both ran (or ``None``)."""
+    if rows is None:
+        return None
+    by = {(r["policy"], r["seed"]): r[key] for r in rows if r["scenario"] == scenario}
+    seeds = sorted(s for p, s in by if p == reference and (policy, s) in by)
+    return [by[(policy, s)] for s in seeds], [by[(reference, s)] for s in seeds]
+
+
 def findings(summary: Mapping[str, Mapping[str, Mapping[str, Any]]], policies: Sequence[str],
-             scenarios: Sequence[str], main: str = "nn-ntsmc") -> list[str]:
-    """Generated sentences about the numbers (each one computed from ``summary``)."""
+             scenarios: Sequence[str], main: str = "nn-ntsmc",
+             rows: Sequence[Mapping[str, Any]] | None = None) -> list[str]:
+    """Generated sentences about the numbers (each one computed from ``summary``; with the
+    episode ``rows``, "separated" means the paired per-seed ratio's 95 % CI excludes 1)."""
     out: list[str] = []
     key_sc = "full" if "full" in scenarios else scenarios[-1]
     rl = [p for p in policies if p in RL_BASELINES or p not in (
@@ -44,7 +64,8 @@ def findings(summary: Mapping[str, Mapping[str, Mapping[str, Any]]], policies: S
                               ("effort", f"effort{short}"),
                               ("chattering", f"chattering{short}")):
                 a, b = ref[key]["mean"], c[key]["mean"]
-                sep = "" if _clear(ref, c, key) else " (within the spread over seeds)"
+                sep = ("" if _clear(ref, c, key, _pairs(rows, key_sc, p, main, key))
+                       else " (not separated over seeds)")
                 parts.append(f"{word} {_pm(c, key)} vs {_pm(ref, key)}: "
                              f"{_ratio_text(a, b)}{sep}")
             early = (f"; {c['ended_early']}/{c['episodes']} of its episodes ended early "
@@ -61,7 +82,8 @@ def findings(summary: Mapping[str, Mapping[str, Mapping[str, Any]]], policies: S
             c = summary[key_sc][p]
             a, b = ref["rmse"]["mean"], c["rmse"]["mean"]
             if math.isfinite(a) and math.isfinite(b) and a > 0:
-                tag = "" if _clear(ref, c, "rmse") else ", RMSE difference within the spread"
+                tag = ("" if _clear(ref, c, "rmse", _pairs(rows, key_sc, p, main, "rmse"))
+                       else ", RMSE difference not separated over seeds")
                 parts.append(f"{p} {b / a:.2f}× (chattering "
                              f"{c['chattering']['mean'] / ref['chattering']['mean']:.2f}×{tag})")
         if parts:

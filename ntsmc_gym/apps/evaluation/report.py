@@ -97,7 +97,7 @@ def markdown_report(rows: Sequence[Mapping[str, Any]], policies: Sequence[str],
         "## Findings (generated from the numbers below)",
         "",
     ]
-    lines += [f"- {s}" for s in findings(summary, policies, scenarios)]
+    lines += [f"- {s}" for s in findings(summary, policies, scenarios, rows=rows)]
     lines.append("")
     reference = "nn-ntsmc" if "nn-ntsmc" in policies else None
     for sc in scenarios:
