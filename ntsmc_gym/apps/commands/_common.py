@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import math
 import shlex
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 __all__ = ["add_env_arguments", "add_gains_argument", "command_line", "csv_list",
            "nonnegative_int", "positive_float", "positive_int"]
@@ -19,34 +19,28 @@ def csv_list(text: str) -> list[str]:
     return items
 
 
-def positive_int(text: str) -> int:
+def _parsed(text: str, cast: Callable[[str], float], ok: Callable[[float], bool],
+            what: str):
+    """``cast(text)`` if it satisfies ``ok``, else an argparse error saying ``what``."""
     try:
-        v = int(text)
+        v = cast(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if v <= 0:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
+        v = None
+    if v is None or not ok(v):
+        raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}")
     return v
+
+
+def positive_int(text: str) -> int:
+    return _parsed(text, int, lambda v: v > 0, "a positive integer")
 
 
 def nonnegative_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from None
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}")
-    return v
+    return _parsed(text, int, lambda v: v >= 0, "an integer >= 0")
 
 
 def positive_float(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}") from None
-    if not (v > 0 and math.isfinite(v)):
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
-    return v
+    return _parsed(text, float, lambda v: v > 0 and math.isfinite(v), "a positive number")
 
 
 def add_gains_argument(p: argparse.ArgumentParser) -> None:

@@ -62,3 +62,12 @@ def parse_seeds(text: str) -> tuple[int, ...]:
     if not out:
         raise ValueError(f"no seeds in {text!r}")
     return tuple(out)
+
+
+def resolve_config(cls: type, config: object, fields: dict) -> object:
+    """``config``, or ``cls(**fields)`` when it is ``None``; both at once is a ``ValueError``."""
+    if config is None:
+        return cls(**fields)
+    if fields:
+        raise ValueError(f"pass either config or its fields, not both: {sorted(fields)}")
+    return config

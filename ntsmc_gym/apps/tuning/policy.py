@@ -53,7 +53,7 @@ from ntsmc_gym.apps.jobs import check_workers
 from ntsmc_gym.apps.outputs import check_output_path
 from ntsmc_gym.optim import OptimizeResult
 
-from .checks import check_seconds, check_seed, check_seeds
+from .checks import check_seconds, check_seed, check_seeds, resolve_config
 from .gains import save_gains
 from .search import check_budget, check_method, population_search
 
@@ -303,10 +303,7 @@ def tune_policy(config: PolicyTuningConfig | None = None, *, workers: int = 1,
     Raises:
         ValueError: a bad field, robot, scenario, observer or output path, before any work.
     """
-    if config is None:
-        config = PolicyTuningConfig(**fields)
-    elif fields:
-        raise ValueError(f"pass either config or its fields, not both: {sorted(fields)}")
+    config = resolve_config(PolicyTuningConfig, config, fields)
     check_workers(workers)
     if out is not None:
         check_output_path(out, kind="file")

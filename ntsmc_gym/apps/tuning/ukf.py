@@ -23,7 +23,7 @@ from ntsmc_gym.apps.jobs import check_workers
 from ntsmc_gym.apps.outputs import check_output_path
 from ntsmc_gym.optim import OptimizeResult
 
-from .checks import check_seconds, check_seed, check_seeds
+from .checks import check_seconds, check_seed, check_seeds, resolve_config
 from .cost import COSTS, DIVERGED_COST, UKFTuningCost
 from .parameterization import GROUPINGS, CovarianceParameterization
 from .recording import DATA_CUTOFF_HZ, DATA_OMEGA, record_episodes
@@ -133,10 +133,7 @@ def tune_ukf(config: UKFTuningConfig | None = None, *, workers: int = 1, progres
     Raises:
         ValueError: a bad field, robot, scenario or output path, before any simulation.
     """
-    if config is None:
-        config = UKFTuningConfig(**fields)
-    elif fields:
-        raise ValueError(f"pass either config or its fields, not both: {sorted(fields)}")
+    config = resolve_config(UKFTuningConfig, config, fields)
     check_workers(workers)
     if out is not None:
         check_output_path(out, kind="file")
