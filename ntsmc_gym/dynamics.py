@@ -149,5 +149,56 @@ class NominalModel:
             return qb[0], dqb[0]
         return qb, dqb
 
+    def batch_stepper(self, batch: int, dt: float) -> BatchStepper:
+        """A :meth:`step` of ``batch`` states over ``dt`` s, validated once (see
+        :class:`BatchStepper`): the same arithmetic, none of the per-call checks."""
+        return BatchStepper(self, batch, dt)
 
-__all__ = ["NominalModel"]
+
+class BatchStepper:
+    """:meth:`NominalModel.step` of a fixed batch of ``B`` states over a fixed ``dt`` (s),
+    with the arguments checked here, once, instead of at every call (the sigma-point
+    propagation of the observers: one call per control step, ``B = 2L + 1``).
+
+    Call it with ``q``, ``dq`` and ``tau`` of shape ``(B, n)``, float64, each row's ``n``
+    entries contiguous (C-order arrays or column slices of one, e.g. ``X[:, :n]`` of a
+    C-order ``X``); ``out_q``, ``out_dq`` (same shape and layout) receive ``q_next``,
+    ``dq_next``. Nothing is checked. The result equals ``model.step(q, dq, tau, dt)`` bit for
+    bit (the same semi-implicit Euler substeps and the same batched ABA). ``out_*`` may not
+    overlap the inputs; ``q``, ``dq``, ``tau`` are only read.
+
+    Raises (at construction):
+        ValueError: ``batch`` not a positive integer, ``dt`` not a positive finite number.
+    """
+
+    def __init__(self, model: NominalModel, batch: int, dt: float) -> None:
+        if isinstance(batch, bool) or int(batch) != batch or batch < 1:
+            raise ValueError(f"batch must be a positive integer, got {batch!r}")
+        if not (np.isfinite(dt) and dt > 0):
+            raise ValueError(f"dt must be positive, got {dt!r}")
+        self.batch, self.n, self.dt = int(batch), model.n, float(dt)
+        self.substeps = max(1, int(np.ceil(self.dt / model.integration_dt - 1e-9)))
+        self._h = self.dt / self.substeps
+        self._pool = model._pool if self.batch > 1 else None
+        self._model, self._data = model.model, model.data
+        acc = np.empty((self.n, self.batch), order="F")  # ABA's (n, B) column-major result
+        self._acc, self._acc_rows = acc, acc.T  # (B, n) view of it
+        self._tmp = np.empty((self.batch, self.n))
+
+    def __call__(self, q: np.ndarray, dq: np.ndarray, tau: np.ndarray,
+                 out_q: np.ndarray, out_dq: np.ndarray) -> None:
+        h, acc, rows, tmp, pool = self._h, self._acc, self._acc_rows, self._tmp, self._pool
+        tau_t = tau.T
+        for _ in range(self.substeps):
+            if pool is None:  # one state: Pinocchio's serial ABA, as step() calls it
+                rows[0] = pin.aba(self._model, self._data, q[0], dq[0], tau[0])
+            else:
+                pin.abaInParallel(1, pool, q.T, dq.T, tau_t, acc)
+            np.multiply(h, rows, out=tmp)  # dq + h q̈, then q + h dq (as in step)
+            np.add(dq, tmp, out=out_dq)
+            np.multiply(h, out_dq, out=tmp)
+            np.add(q, tmp, out=out_q)
+            q, dq = out_q, out_dq
+
+
+__all__ = ["BatchStepper", "NominalModel"]

@@ -139,6 +139,40 @@ def test_batched_model_equals_single():
         model.gravity(np.zeros(5))
 
 
+@pytest.mark.parametrize("batch", [1, 3, 25])
+@pytest.mark.parametrize("dt", [0.002, 0.001, 0.0033])
+def test_batch_stepper_equals_step_bit_for_bit(batch, dt):
+    """The observers' validated-once step is ``NominalModel.step``, to the last bit, on
+    column slices of one state matrix (as the sigma points are passed)."""
+    from ntsmc_gym.dynamics import NominalModel
+
+    model = NominalModel(load_robot("puma560").urdf_path, integration_dt=1e-3)
+    rng = np.random.default_rng(batch)
+    X = rng.uniform(-1, 1, (batch, 12))
+    tau = rng.uniform(-20, 20, (batch, 6))
+    q1, dq1 = model.step(X[:, :6], X[:, 6:], tau, dt)
+    out = np.full((batch, 12), np.nan)
+    model.batch_stepper(batch, dt)(X[:, :6], X[:, 6:], tau, out[:, :6], out[:, 6:])
+    assert np.array_equal(out[:, :6], q1) and np.array_equal(out[:, 6:], dq1)
+    for bad in ({"batch": 0, "dt": dt}, {"batch": 2.5, "dt": dt}, {"batch": 3, "dt": 0.0},
+                {"batch": 3, "dt": float("nan")}):
+        with pytest.raises(ValueError, match="batch|dt"):
+            model.batch_stepper(**bad)
+
+
+def test_plant_solve_is_numpys_solve():
+    from ntsmc_gym.envs.plant import _solve
+
+    rng = np.random.default_rng(0)
+    for k in range(1, 7):
+        a = rng.standard_normal((k, k))
+        a = a @ a.T + 0.1 * np.eye(k)
+        b = rng.standard_normal(k)
+        assert np.array_equal(_solve(a, b), np.linalg.solve(a, b))
+    with pytest.raises(np.linalg.LinAlgError):
+        _solve(np.zeros((2, 2)), np.ones(2))
+
+
 def test_gravity_compensation_holds_the_arm(make_env):
     home, still = _PUMA_HOME, np.zeros(6)
     # A reference at rest (_rest_at_home): the episode starts at rest at home.

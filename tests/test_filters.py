@@ -70,6 +70,21 @@ def test_sigma_points_match_filterpy_and_moments(n, alpha, beta, kappa):
     np.testing.assert_allclose(d.T @ (Wc[:, None] * d), P, rtol=1e-9)
 
 
+def test_fast_sigma_points_equal_the_deviation_form():
+    """``_points`` (used by predict) builds the same points as ``x + D``; ``D`` is exactly
+    ``[0, +c_k, -c_k]`` with ``c_k`` the rows of the factor of ``(n + lambda) P``."""
+    rng = np.random.default_rng(3)
+    pts = MerweScaledSigmaPoints(7, 0.6)
+    a = rng.standard_normal((7, 7))
+    P = a @ a.T + 0.1 * np.eye(7)
+    x = rng.standard_normal(7)
+    X, D = pts._points_and_deviations(x, P, "test")
+    assert np.array_equal(pts._points(x, P, "test"), X)
+    assert np.array_equal(X, x + D) and not D[0].any()
+    np.testing.assert_allclose(D[1:8].T @ D[1:8], pts.scale * P, rtol=1e-12)
+    assert np.array_equal(D[8:], -D[1:8]) and pts.last_jitter == 0.0
+
+
 def test_default_alpha_gives_positive_center_covariance_weight():
     pts = MerweScaledSigmaPoints(12)
     Wm, Wc = pts.weights()

@@ -254,24 +254,25 @@ class ArmTrackingEnv(gym.Env):
             a = np.minimum(np.maximum(a, -1.0), 1.0)
             aa = float(a @ a)
         tau_cmd = a * self._tau_max
-        plant, dt = self.plant, self.physics_dt
-        tau_d = None
-        for _ in range(self.substeps):
-            if self._dist_active:
-                j = self._pstep - self._pblock
-                if j >= self._dist.shape[0]:
-                    self._fill_physics_block(self._pstep)
-                    j = 0
-                tau_d = self._dist[j]
-                plant.step(tau_cmd + tau_d, self._pstep * dt)
-            else:
-                plant.step(tau_cmd, self._pstep * dt)
-            self._pstep += 1
+        plant, dt, p0, m = self.plant, self.physics_dt, self._pstep, self.substeps
+        if self._dist_active:
+            j = p0 - self._pblock
+            if j + m > self._dist.shape[0]:  # blocks hold whole control periods
+                self._fill_physics_block(p0)
+                j = 0
+            dist = self._dist[j : j + m]
+            taus = tau_cmd + dist  # (substeps, n): command + disturbance of each substep
+            self._tau_dist = dist[-1]
+        else:
+            taus = (tau_cmd,) * m
+            self._tau_dist = np.zeros(self.n_joints)  # new per step: infos share nothing
+        for i in range(m):
+            plant.step(taus[i], (p0 + i) * dt)
+        self._pstep = p0 + m
         q = self._q = plant.q
         dq = self._dq = plant.dq
         self._steps += 1
         self._tau = tau_cmd
-        self._tau_dist = np.zeros(self.n_joints) if tau_d is None else tau_d
         obs, info = self._observe()
         # NaN fails every comparison, so one test covers the limits and finiteness of q.
         inside = bool(((q >= self._lo) & (q <= self._hi)).all())

@@ -33,6 +33,7 @@ import xml.etree.ElementTree as ET
 import numpy as np
 import pinocchio as pin
 import pybullet as pb
+from scipy.linalg import lapack
 
 from ntsmc_gym.robots import RobotSpec
 
@@ -40,6 +41,24 @@ __all__ = ["ArmPlant", "coulomb_impulse", "true_plant_urdf"]
 
 #: payload shape: a solid sphere of this radius (m) at the tool, I = 0.4 m r².
 PAYLOAD_RADIUS = 0.04
+
+# the calls of every physics step, looked up once
+_aba = pin.aba
+_frame_jacobian = pin.computeFrameJacobian
+_LOCAL_WORLD_ALIGNED = pin.LOCAL_WORLD_ALIGNED
+_set_motors = pb.setJointMotorControlArray
+_step_simulation = pb.stepSimulation
+_joint_states = pb.getJointStates
+_TORQUE = pb.TORQUE_CONTROL
+_dgesv = lapack.dgesv
+
+
+def _solve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``np.linalg.solve(a, b)`` for a small nonsingular ``a`` (k, k), ``b`` (k,): LAPACK
+    ``dgesv`` called directly (the same LU with partial pivoting, without numpy's ~6 µs of
+    argument handling); a singular ``a`` goes to numpy, which raises ``LinAlgError``."""
+    x, info = _dgesv(a, b)[2:]
+    return x if info == 0 else np.linalg.solve(a, b)
 
 
 def coulomb_impulse(w: np.ndarray, v_free: np.ndarray, bound: np.ndarray,
@@ -65,7 +84,7 @@ def coulomb_impulse(w: np.ndarray, v_free: np.ndarray, bound: np.ndarray,
             # Newton step of the free impulses (their velocities to 0), cut at the first bound.
             rows = w[idx]
             g = v_free[idx] + rows @ p
-            d = -g / rows[0, idx[0]] if idx.size == 1 else np.linalg.solve(rows[:, idx], -g)
+            d = -g / rows[0, idx[0]] if idx.size == 1 else _solve(rows[:, idx], -g)
             edge = np.where(d > 0.0, hi[idx], lo[idx])
             over = (d > 0.0) & (p[idx] + d > edge) | (d < 0.0) & (p[idx] + d < edge)
             if over.any():  # a bound stops the step: the first one joins the working set
@@ -160,6 +179,7 @@ class ArmPlant:
             self._urdf_text = fh.read()
         self.body = -1
         self.joint_ids: list[int] = []
+        self._pb_args: tuple[int, list[int], int] = (-1, [], client)
         self.tool_id = -1
         self.model: pin.Model | None = None
         self._data: pin.Data | None = None
@@ -185,6 +205,7 @@ class ArmPlant:
             if info[12].decode() == robot.tool_link:
                 self.tool_id = j
         self.joint_ids = [by_name[name] for name in robot.joint_names]
+        self._pb_args = (self.body, self.joint_ids, c)  # body, joints, client of each step
         for link in range(-1, pb.getNumJoints(self.body, physicsClientId=c)):
             pb.changeDynamics(self.body, link, linearDamping=0.0, angularDamping=0.0,
                               jointDamping=0.0, physicsClientId=c)
@@ -228,8 +249,8 @@ class ArmPlant:
         if self._viscous is not None:
             tau = tau - self._viscous * self.dq
         if self._has_ee and t >= self._ee_time:
-            jac = pin.computeFrameJacobian(self.model, self._data, self.q, self._tool_frame,
-                                           pin.LOCAL_WORLD_ALIGNED)
+            jac = _frame_jacobian(self.model, self._data, self.q, self._tool_frame,
+                                  _LOCAL_WORLD_ALIGNED)
             tau = tau + self._ee_force @ jac[:3]
         return tau
 
@@ -238,14 +259,14 @@ class ArmPlant:
         the torque with the Coulomb friction ``f_c`` added, N·m (``friction`` holds ``f_c``)."""
         model, data, q, v = self.model, self._data, self.q, self.dq
         if not self._friction:
-            return pin.aba(model, data, q, v, tau), tau
+            return _aba(model, data, q, v, tau), tau
         # Try last step's stick/slip pattern first (one Pinocchio call in the two common
         # cases), then pivot from it, then solve the general problem.
         if self._pattern == "slide":
             # Every rubbing joint keeps sliding the way it moves? One ABA checks it: that
             # sliding solution is the minimizer iff no rubbing joint stops or reverses.
             total = tau - np.copysign(self._coulomb, v)
-            acc = pin.aba(model, data, q, v, total)
+            acc = _aba(model, data, q, v, total)
             keep = v * (v + self.dt * acc)
             if min((keep if self._all_rub else keep[self._slides]).tolist()) > 0.0:
                 self._f = (total, tau)  # f_c = total − tau, formed only if needed
@@ -304,7 +325,7 @@ class ArmPlant:
             s_idx, l_idx, ll, sl = cached
             v_new = np.zeros_like(v)
             if l_idx.size:
-                v_l = np.linalg.solve(a[ll], r[l_idx] + p[l_idx])
+                v_l = _solve(a[ll], r[l_idx] + p[l_idx])
                 v_new[l_idx] = v_l
                 p_s = a[sl] @ v_l - r[s_idx]
             else:
@@ -326,17 +347,17 @@ class ArmPlant:
         """One physics step from time ``t`` (s) with ``tau`` = command + disturbance (N·m)."""
         if self.exact:
             tau = self.joint_torque(tau, t)
-            if self._rotor or self._friction:
+            if self._friction:
                 acc, tau = self.acceleration(tau)
                 if self._rotor:
                     tau = tau - self.armature * acc
+            elif self._rotor:  # acceleration() without friction: one ABA
+                tau = tau - self.armature * _aba(self.model, self._data, self.q, self.dq, tau)
         elif self._viscous is not None:
             tau = tau - self._viscous * self.dq
-        c = self.client
-        pb.setJointMotorControlArray(self.body, self.joint_ids, pb.TORQUE_CONTROL,
-                                     forces=tau.tolist(), physicsClientId=c)
-        pb.stepSimulation(physicsClientId=c)
-        states = pb.getJointStates(self.body, self.joint_ids, physicsClientId=c)
-        q, dq, _, _ = zip(*states, strict=True)
+        body, ids, c = self._pb_args
+        _set_motors(body, ids, _TORQUE, forces=tau.tolist(), physicsClientId=c)
+        _step_simulation(physicsClientId=c)
+        q, dq, _, _ = zip(*_joint_states(body, ids, physicsClientId=c), strict=True)
         self.q = np.array(q)
         self.dq = np.array(dq)

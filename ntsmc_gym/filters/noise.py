@@ -102,10 +102,11 @@ class _Safeguarded:
             self._floor[name] = max(self.abs_floor, self.rel_floor * float(np.min(np.diag(mat))))
 
     def _adapts(self, name: str, k: int, period: int) -> bool:
-        if self.adapt == "alternate":
+        adapt = self.adapt
+        if adapt == "alternate":
             block = (k // period) % 2
             return (name == "R") == (block == 0)
-        return name in self.adapt
+        return name in adapt
 
     def _safe_diagonal(self, name: str, d: np.ndarray, prev: np.ndarray) -> np.ndarray:
         """Diagonal mode: the candidate's diagonal ``d`` (m,) -> the new (m, m) matrix."""
@@ -113,7 +114,10 @@ class _Safeguarded:
         if self.safeguard == "skip" and not d.min() >= floor:  # NaN also skips
             self.n_skipped += 1
             return prev
-        return np.diag(np.maximum(d, floor))
+        m = d.shape[0]
+        out = np.zeros((m, m))  # np.diag(np.maximum(d, floor)), without its Python overhead
+        np.maximum(d, floor, out=out.reshape(-1)[:: m + 1])
+        return out
 
     def _safe(self, name: str, cand: np.ndarray, prev: np.ndarray) -> np.ndarray:
         if self.diagonal:

@@ -18,6 +18,7 @@ numerically fragile (docs/algorithms.md, "Scaled sigma points").
 from __future__ import annotations
 
 import numpy as np
+from scipy.linalg import lapack
 
 from .linalg import chol_upper_jitter
 
@@ -56,8 +57,6 @@ class MerweScaledSigmaPoints:
         self.Wc[0] = self.Wm[0] + 1.0 - self.alpha**2 + self.beta
         #: jitter added to ``(n + lambda) P`` by the last :meth:`sigma_points` call (0 if none)
         self.last_jitter = 0.0
-        #: ``[0; I; -I]`` (2n+1, n): deviations = signs @ (rows of the upper factor)
-        self._signs = np.concatenate([np.zeros((1, self.n)), np.eye(self.n), -np.eye(self.n)])
 
     def num_sigmas(self) -> int:
         """Number of sigma points, ``2n + 1``."""
@@ -86,17 +85,39 @@ class MerweScaledSigmaPoints:
             raise ValueError(f"P must have shape ({self.n}, {self.n}), got {P.shape}")
         return self._points(x, P, step)
 
+    def _factor(self, P: np.ndarray, step: str) -> np.ndarray:
+        """Rows of the upper Cholesky factor of ``(n + lambda) P`` (the ``c_k``); sets
+        :attr:`last_jitter`. LAPACK ``dpotrf`` directly, the jitter loop only if it fails."""
+        a = self.scale * P
+        rows, info = lapack.dpotrf(a, lower=0)
+        if info == 0:
+            self.last_jitter = 0.0
+            return rows
+        rows, self.last_jitter = chol_upper_jitter(a, step=step, quantity="P", check_finite=False)
+        return rows
+
     def _points(self, x: np.ndarray, P: np.ndarray, step: str) -> np.ndarray:
-        """:meth:`sigma_points` without input validation (callers guarantee shapes)."""
-        return self._points_and_deviations(x, P, step)[0]
+        """:meth:`sigma_points` without input validation (callers guarantee shapes):
+        ``[x, x + c_k, x - c_k]``, the same numbers as ``x + D`` of
+        :meth:`_points_and_deviations`."""
+        rows = self._factor(P, step)
+        n = self.n
+        X = np.empty((2 * n + 1, n))
+        X[0] = x
+        np.add(x, rows, out=X[1 : n + 1])
+        np.subtract(x, rows, out=X[n + 1 :])
+        return X
 
     def _points_and_deviations(self, x: np.ndarray, P: np.ndarray, step: str
                                ) -> tuple[np.ndarray, np.ndarray]:
         """Sigma points ``X`` ``(2n+1, n)`` and their deviations ``D = X - x`` (exactly
-        ``[0, +c_k, -c_k]``: the product of the factor with a 0/±1 matrix rounds nothing)."""
-        rows, self.last_jitter = chol_upper_jitter(self.scale * P, step=step, quantity="P",
-                                                   check_finite=False)
-        D = self._signs @ rows
+        ``[0, +c_k, -c_k]``, the factor's rows and their negatives: nothing is rounded)."""
+        rows = self._factor(P, step)
+        n = self.n
+        D = np.empty((2 * n + 1, n))
+        D[0] = 0.0
+        D[1 : n + 1] = rows
+        np.negative(rows, out=D[n + 1 :])
         return x + D, D
 
     def __repr__(self) -> str:

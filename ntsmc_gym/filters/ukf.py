@@ -24,8 +24,11 @@ process-model call on the whole batch; three Cholesky factorizations (posterior 
 redrawn prior ``P``, ``S``; two with a linear ``H``), LAPACK ``dpotrf`` called directly; one
 ``dpotrs`` for ``S^-1 [P_xz^T, y]``, giving the gain ``K^T``, the mean correction
 ``P_xz S^-1 y`` and the NIS together. The deviations of the points from their mean,
-``[0, +c_k, -c_k]``, are kept from the draw (an exact ±1 matrix product), so ``P_xz`` needs
-no subtraction. About 25 small numpy/LAPACK calls per step with ``H``, 40 without. (LAPACK's
+``[0, +c_k, -c_k]``, are kept from the draw (the factor's rows copied and negated: exact), so
+``P_xz`` needs no subtraction; ``predict``'s points are formed as ``x ± c_k`` directly (no
+deviations kept) and the finiteness of ``fx``'s output is read off the weighted mean (no
+weight is zero: one non-finite point makes it non-finite). About 25 small numpy/LAPACK calls
+per step with ``H``, 40 without. (LAPACK's
 ``dtrtrs`` is avoided: with OpenBLAS's threads on a busy 2-core machine one 6 x 13
 triangular solve took 20-400 µs; ``dpotrs`` takes 3.)
 """
@@ -128,7 +131,9 @@ class UnscentedKalmanFilter:
         # half weights: P = H + H^T with H = dX^T (Wc/2 dX) is symmetric, bit for bit equal
         # to (P' + P'^T) / 2 (scaling by 1/2 is exact)
         self._half_wc = 0.5 * self.Wc[:, None]
-        self._fast_points = hasattr(points, "_points_and_deviations")
+        self._wm_nonzero = bool(np.all(self.Wm != 0.0))
+        self._fast_points = hasattr(points, "_points_and_deviations") and hasattr(points,
+                                                                                "_points")
         self._Q = as_covariance("Q", Q, self.dim_x, semidefinite=True)
         self._R = as_covariance("R", R_arr, self.dim_z)
         self.noise_estimator = noise_estimator
@@ -199,15 +204,18 @@ class UnscentedKalmanFilter:
         lead = bool(np.array_equal(H[:, :m], np.eye(m)) and not np.any(H[:, m:]))
         return H, lead
 
-    def _draw(self, x: np.ndarray, P: np.ndarray, step: str
+    def _draw(self, x: np.ndarray, P: np.ndarray, step: str, deviations: bool = True
               ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
         """Sigma points of ``(x, P)``: ``(X, P_used, D)``, any jitter folded into ``P_used``,
-        ``D = X - x`` (``None`` for a points object without ``_points_and_deviations``)."""
+        ``D = X - x`` (``None`` if not ``deviations`` or for a points object without
+        ``_points_and_deviations``)."""
         pts = self.points
-        if self._fast_points:
+        if not self._fast_points:
+            X, D = pts.sigma_points(x, P), None
+        elif deviations:
             X, D = pts._points_and_deviations(x, P, step)
         else:
-            X, D = pts.sigma_points(x, P), None
+            X, D = pts._points(x, P, step), None
         jit = pts.last_jitter
         if jit > 0.0:
             P = P + (jit / pts.scale) * np.eye(self.dim_x)
@@ -256,13 +264,14 @@ class UnscentedKalmanFilter:
         """
         n_rep = self.n_repairs
         try:
-            X, _, _ = self._draw(self.x, self.P, "predict")
+            X = self._draw(self.x, self.P, "predict", False)[0]
             Xf = np.asarray(self.fx(X, u), dtype=float)
             if Xf.shape != X.shape:
                 raise ValueError(f"fx(X, u) must return shape {X.shape}, got {Xf.shape}")
-            if not math.isfinite(np.add.reduce(Xf, axis=None)):
-                raise FilterNumericalError("predict", "fx(X, u)", "returned non-finite values")
             x = self.Wm @ Xf
+            # with no zero weight a non-finite point makes the mean non-finite
+            if not math.isfinite(np.add.reduce(x if self._wm_nonzero else Xf, axis=None)):
+                raise FilterNumericalError("predict", "fx(X, u)", "returned non-finite values")
             dX = Xf - x
             H = dX.T @ (self._half_wc * dX)
             P = H + H.T + self._Q
@@ -328,7 +337,7 @@ class UnscentedKalmanFilter:
                 U, _ = chol_upper_jitter(S, step="update", quantity="S")
             y = z - zp
             # one dpotrs for S^-1 [P_xz^T, y]: the gain K^T, the correction and the NIS
-            sol = lapack.dpotrs(U, np.concatenate((Pxz, y[None])).T, lower=0)[0]
+            sol = lapack.dpotrs(U, np.concatenate((Pxz, y[None])).T, lower=0, overwrite_b=1)[0]
             KT, sy = sol[:, :L], sol[:, L]
             nis = float(y @ sy)
             # inputs finite (prior, z, R): a NaN/inf in the solve shows in the NIS

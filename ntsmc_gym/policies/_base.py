@@ -118,6 +118,9 @@ class ControllerPolicy:
         self._obs_dim = int(specs.obs_dim)
         self._n_envs: int | None = None
         self._sliding: np.ndarray | None = None
+        self._checked_shape: tuple[int, ...] | None = None
+        sl = self._slices
+        self._slice_tuple = (sl["q"], sl.get("dq"), sl["q_ref"], sl["dq_ref"], sl["ddq_ref"])
         self._setup()
 
     # ------------------------------------------------------------------ construction
@@ -149,7 +152,8 @@ class ControllerPolicy:
 
     def _control(self, q: np.ndarray, dq: np.ndarray | None, q_d: np.ndarray,
                  dq_d: np.ndarray, ddq_d: np.ndarray) -> np.ndarray:
-        """Joint torques (B, n), N·m, from batched (B, n) inputs."""
+        """Joint torques (B, n), N·m, from batched (B, n) inputs (views into the observation:
+        do not modify them). Return a new array (``predict`` scales it in place)."""
         raise NotImplementedError
 
     # ------------------------------------------------------------------ protocol
@@ -182,17 +186,16 @@ class ControllerPolicy:
         continue. ``deterministic`` is accepted for SB3 compatibility (the laws are
         deterministic). Returns ``(action float32 in [-1, 1], state)``.
         """
-        obs = np.asarray(observation, dtype=float)
-        if obs.ndim not in (1, 2):
-            raise ValueError(f"observation must have shape (obs_dim,) or (n_envs, obs_dim), "
-                             f"got {obs.shape}")
-        single = obs.ndim == 1
-        obs = np.atleast_2d(obs)
-        if self._obs_dim is not None and obs.shape[1] != self._obs_dim:
-            raise ValueError(f"observation has {obs.shape[1]} entries, the env's layout has "
-                             f"{self._obs_dim}")
-        if not math.isfinite(np.add.reduce(obs, axis=None)):
+        obs = observation
+        if obs.__class__ is not np.ndarray or obs.dtype != np.float64:
+            obs = np.asarray(obs, dtype=float)
+        if obs.shape != self._checked_shape:  # validated once per shape, not per call
+            self._check_shape(obs)
+        if not math.isfinite(np.add.reduce(obs, axis=None)):  # before any memory changes
             raise ValueError("observation contains non-finite values")
+        single = obs.ndim == 1
+        if single:
+            obs = obs.reshape(1, -1)
         b = obs.shape[0]
         if self._n_envs != b:
             self._n_envs = b
@@ -200,25 +203,36 @@ class ControllerPolicy:
             self._reset_envs(np.ones(b, dtype=bool))
             self._sliding = None
         elif episode_start is not None:
-            mask = np.asarray(episode_start, dtype=bool).reshape(-1)
-            if mask.shape != (b,):
+            mask = episode_start
+            if mask.__class__ is not np.ndarray or mask.dtype != np.bool_ or mask.ndim != 1:
+                mask = np.asarray(mask, dtype=bool).reshape(-1)
+            if mask.shape[0] != b:
                 raise ValueError(f"episode_start must have shape ({b},), got {mask.shape}")
             if mask.any():
                 self._reset_envs(mask)
-        sl = self._slices
-        dq = obs[:, sl["dq"]] if "dq" in sl else None
-        tau = self._control(obs[:, sl["q"]], dq, obs[:, sl["q_ref"]], obs[:, sl["dq_ref"]],
-                            obs[:, sl["ddq_ref"]])
+        sq, sdq, sqr, sdqr, sddqr = self._slice_tuple
+        tau = self._control(obs[:, sq], None if sdq is None else obs[:, sdq], obs[:, sqr],
+                            obs[:, sdqr], obs[:, sddqr])
         if self._dist_slice is not None:
             tau = tau - obs[:, self._dist_slice]
         if not math.isfinite(np.add.reduce(tau, axis=None)):
             raise FloatingPointError(f"{type(self).__name__} produced non-finite torques "
                                      f"{tau.tolist()}")
-        action = tau / self.torque_limits
+        action = np.divide(tau, self.torque_limits, out=tau if tau.flags.writeable else None)
         np.maximum(action, -1.0, out=action)
         np.minimum(action, 1.0, out=action)
         action = action.astype(np.float32)
         return (action[0] if single else action), state
+
+    def _check_shape(self, obs: np.ndarray) -> None:
+        """Validate an observation's shape (once per new shape; ValueError if wrong)."""
+        if obs.ndim not in (1, 2):
+            raise ValueError(f"observation must have shape (obs_dim,) or (n_envs, obs_dim), "
+                             f"got {obs.shape}")
+        if obs.shape[-1] != self._obs_dim:
+            raise ValueError(f"observation has {obs.shape[-1]} entries, the env's layout has "
+                             f"{self._obs_dim}")
+        self._checked_shape = obs.shape
 
     def __call__(self, observation: np.ndarray) -> np.ndarray:
         return self.predict(observation)[0]

@@ -125,7 +125,8 @@ class PIDGravityPolicy(PDGravityPolicy):
         tau = self.model.gravity(q) - self.kp * e - self.kd * (dq - dq_d) - self.ki * self._z
         winding = (np.abs(tau) >= self.torque_limits) & (np.sign(tau) == -np.sign(e))
         z = self._z + np.where(winding, 0.0, self.dt * e)
-        self._z = np.clip(z, -self._z_max, self._z_max)
+        np.maximum(z, -self._z_max, out=z)  # clip, cheaper than np.clip here
+        self._z = np.minimum(z, self._z_max, out=z)
         return tau
 
 

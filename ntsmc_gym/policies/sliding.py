@@ -64,7 +64,13 @@ def reaching_time_bound(e_r: np.ndarray, beta: np.ndarray, p: int, q: int) -> np
 def _switch(s: np.ndarray, mode: str, phi: np.ndarray) -> np.ndarray:
     if mode == "sign":
         return np.sign(s)
-    return np.clip(s / phi, -1.0, 1.0)
+    return _sat(s / phi)
+
+
+def _sat(x: np.ndarray) -> np.ndarray:
+    """``clip(x, −1, 1)`` in place (two ufunc calls: cheaper than ``np.clip`` on tiny arrays)."""
+    np.maximum(x, -1.0, out=x)
+    return np.minimum(x, 1.0, out=x)
 
 
 @dataclass(frozen=True)
@@ -103,7 +109,7 @@ class SMCPolicy(ControllerPolicy):
         e, de = q - q_d, dq - dq_d
         s = de + self.lam * e
         self._sliding = s
-        v = ddq_d - self.lam * de - self.k * np.clip(s / self.phi, -1.0, 1.0)
+        v = ddq_d - self.lam * de - self.k * _sat(s / self.phi)
         return self.model.inverse_dynamics(q, dq, v)  # M0 v + C0 q̇ + G0 (RNEA)
 
 

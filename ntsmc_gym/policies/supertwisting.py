@@ -107,7 +107,8 @@ class SuperTwistingPolicy(ControllerPolicy):
         u = self._w - self.k1 * sig(s, 0.5)
         w = self._w - self.dt * self.k2 * np.sign(s)
         if self.config.w_max is not None:
-            np.clip(w, -self.config.w_max, self.config.w_max, out=w)
+            np.maximum(w, -self.config.w_max, out=w)  # clip, cheaper than np.clip here
+            np.minimum(w, self.config.w_max, out=w)
         self._w = w
         v = ddq_d - self.lam * de + u
         return self.model.inverse_dynamics(q, dq, v)  # M0 v + C0 q̇ + G0 (RNEA)

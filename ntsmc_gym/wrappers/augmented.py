@@ -121,15 +121,20 @@ class AugmentedUKFObservation(UKFObservation):
         return P0
 
     def _process_model(self) -> Any:
-        n, dt, model = self.n, self.control_dt, self.model
+        n, B = self.n, self.points.num_sigmas()
         n2 = 2 * n
-        tb = np.empty((self.points.num_sigmas(), n))  # per-point torques tau + d_i (reused)
+        step = self.model.batch_stepper(B, self.control_dt)  # model.step, checked once
+        tb = np.empty((B, n))  # per-point torques tau + d_i (reused)
 
         def fx(X: np.ndarray, tau: np.ndarray) -> np.ndarray:
+            if not X.flags.c_contiguous:  # the stepper reads rows of n contiguous entries
+                X = np.ascontiguousarray(X, dtype=float)
             d = X[:, n2:]
             np.add(d, tau, out=tb)
-            q, dq = model.step(X[:, :n], X[:, n:n2], tb, dt)
-            return np.concatenate((q, dq, d), axis=1)
+            out = np.empty((B, n2 + n))  # a new array per call: the filter keeps it
+            step(X[:, :n], X[:, n:n2], tb, out[:, :n], out[:, n:n2])
+            out[:, n2:] = d
+            return out
 
         return fx
 

@@ -68,6 +68,7 @@ class EstimatorObservation(gym.Wrapper, gym.utils.RecordConstructorArgs):
         #: layout of the observations this wrapper returns (name -> slice)
         self.obs_layout = {k: slice(i * n, (i + 1) * n) for i, k in enumerate(keys)}
         self.observation_space = spaces.Box(-np.inf, np.inf, shape=(dim,), dtype=np.float32)
+        self._out_dim = dim
         #: the contract of this wrapper's observations
         self.task_spec: ArmTaskSpec = inner.with_layout(self.obs_layout, dim)
         # (destination, source) slices: estimates first, then the reference from the input
@@ -86,12 +87,13 @@ class EstimatorObservation(gym.Wrapper, gym.utils.RecordConstructorArgs):
     def _compose(self, obs: np.ndarray, estimate: tuple[np.ndarray, ...]) -> np.ndarray:
         """The output observation (float32): ``estimate`` parts, then the reference."""
         obs = np.asarray(obs)
-        out = np.empty(self.observation_space.shape[0], dtype=np.float32)
+        out = np.empty(self._out_dim, dtype=np.float32)
         for dst, part in zip(self._est_slices, estimate, strict=True):
             out[dst] = part
         for dst, src in self._ref_slices:
             out[dst] = obs[src]
-        if not math.isfinite(np.add.reduce(out, dtype=float)):
+        # a float32 sum may overflow on finite entries: then nan_to_num changes nothing
+        if not math.isfinite(np.add.reduce(out)):
             np.nan_to_num(out, copy=False, nan=0.0, posinf=0.0, neginf=0.0)
         return out
 

@@ -279,13 +279,17 @@ class UKFObservation(EstimatorObservation):
 
     def _process_model(self) -> Any:
         """``fx(X, tau)``: the nominal model over one control period on the whole batch."""
-        n, dt, model = self.n, self.control_dt, self.model
-        tb = np.empty((self.points.num_sigmas(), n))  # per-point torques (reused buffer)
+        n, B = self.n, self.points.num_sigmas()
+        step = self.model.batch_stepper(B, self.control_dt)  # model.step, checked once
+        tb = np.empty((B, n))  # per-point torques (reused buffer)
 
         def fx(X: np.ndarray, tau: np.ndarray) -> np.ndarray:
+            if not X.flags.c_contiguous:  # the stepper reads rows of n contiguous entries
+                X = np.ascontiguousarray(X, dtype=float)
             tb[:] = tau
-            q, dq = model.step(X[:, :n], X[:, n:], tb, dt)
-            return np.concatenate((q, dq), axis=1)
+            out = np.empty((B, 2 * n))  # a new array per call: the filter keeps it
+            step(X[:, :n], X[:, n:], tb, out[:, :n], out[:, n:])
+            return out
 
         return fx
 

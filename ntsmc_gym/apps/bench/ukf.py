@@ -82,17 +82,22 @@ def _problem(robot: str, steps: int, seed: int, physics_freq: int, control_freq:
 
 def _batched_fx(model: Any, dt: float, n: int, L: int) -> Any:
     """The process model on the batch ``X`` (2L+1, L), ``L = 2n`` or ``3n`` (``d`` adds to
-    tau), as the observers build it: one model call, per-point torques in a reused buffer."""
-    tb = np.empty((2 * L + 1, n))
+    tau), as the observers build it: ``model.batch_stepper`` (``model.step`` with its
+    arguments checked once), per-point torques in a reused buffer."""
+    B = 2 * L + 1
+    tb = np.empty((B, n))
+    step = model.batch_stepper(B, dt)
 
     def fx(X: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        out = np.empty((B, L))
         if L == 3 * n:
             np.add(X[:, 2 * n:], tau, out=tb)
-            q, dq = model.step(X[:, :n], X[:, n:2 * n], tb, dt)
-            return np.concatenate((q, dq, X[:, 2 * n:]), axis=1)
+            step(X[:, :n], X[:, n:2 * n], tb, out[:, :n], out[:, n:2 * n])
+            out[:, 2 * n:] = X[:, 2 * n:]
+            return out
         tb[:] = tau
-        q, dq = model.step(X[:, :n], X[:, n:], tb, dt)
-        return np.concatenate((q, dq), axis=1)
+        step(X[:, :n], X[:, n:], tb, out[:, :n], out[:, n:])
+        return out
 
     return fx
 
