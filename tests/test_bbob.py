@@ -71,7 +71,7 @@ def test_objective_records_first_hits_of_targets_and_stops_at_the_final_one():
 
 
 # ------------------------------------------------------------------ equal budgets
-@pytest.mark.parametrize("method", _methods_here())
+@pytest.mark.parametrize("method", [*_methods_here(), "cma"])
 def test_every_method_uses_exactly_the_budget(method):
     # the optimum is not found to 1e-12 in 100 evaluations, so every run must use them all
     cost = CountingCost(np.array([0.3, -0.7]))
@@ -153,3 +153,19 @@ def test_ukf_suite_runs_on_a_tiny_budget(capsys):
     out = capsys.readouterr().out
     assert "| MCSS |" in out and "| CSS |" in out
     assert "baseline: CSS, same budget and seeds" in out
+
+
+def test_quick_bbob_run_is_real_and_within_budget(tmp_path, capsys):
+    """The documented quick run (``--dims 2 5 --budget-multiplier 100``) on 4 of the 24
+    functions (one per group shown in docs/optim_benchmark.md) and one instance."""
+    _needs("cocoex", "cma")
+    out = tmp_path / "quick"
+    assert bench.run("optim", ["--suite", "bbob", "--dims", "2", "5", "--budget-multiplier",
+                               "100", "--instances", "1", "--functions", "1", "10", "15", "20",
+                               "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "points outside the box: 0; runs over budget: 0" in text
+    summary = (out / "summary.md").read_text()
+    assert "## Budget 100 d evaluations" in summary and "| all | 5 |" in summary
+    runs = (out / "runs.csv").read_text().splitlines()
+    assert len(runs) == 1 + 4 * 2 * len(_methods_here())  # header + f x d x methods

@@ -197,7 +197,7 @@ def test_tune_policy_command_rejects_bad_input_before_work(argv, message, tmp_pa
 
 
 @pytest.mark.parametrize("argv", [["--seeds", "1,x"], ["--seeds", "-3"], ["--workers", "0"],
-                                  ["--episode-seconds", "-1"], ["--method", "de"]])
+                                  ["--episode-seconds", "-1"], ["--method", "nelder-mead"]])
 def test_syntax_errors_exit_2(argv) -> None:
     with pytest.raises(SystemExit) as exc:
         parse(["--policy", "ctc", *argv])

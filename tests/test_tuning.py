@@ -222,7 +222,7 @@ def test_tune_ukf_command_rejects_bad_input_before_work(argv, message, tmp_path)
 
 @pytest.mark.parametrize("argv", [["--episode-seconds", "0"], ["--workers", "0"],
                                   ["--seed", "-1"], ["--episode-seeds", "1,x"],
-                                  ["--method", "de"]])
+                                  ["--method", "nelder-mead"]])
 def test_tune_ukf_syntax_errors_exit_2(argv) -> None:
     with pytest.raises(SystemExit) as exc:
         parse(tune_cmd, argv)
@@ -234,8 +234,8 @@ def test_bad_config_values() -> None:
         T.UKFTuningConfig(cost="mse")
     with pytest.raises(ValueError, match="seeds must not be empty"):
         T.UKFTuningConfig(seeds=())
-    with pytest.raises(ValueError, match="method='de'"):
-        T.UKFTuningConfig(method="de")
+    with pytest.raises(ValueError, match="method='nelder-mead'"):
+        T.UKFTuningConfig(method="nelder-mead")
     with pytest.raises(ValueError, match="seeds must be integers"):
         T.UKFTuningConfig(seeds=(-1,))
 

@@ -5,6 +5,10 @@ order, so they never depend on the number of workers. Workers ignore SIGINT: a C
 only this process, which terminates the pool (no worker is left waiting on a queue lock) and
 re-raises :class:`KeyboardInterrupt` within about a second.
 
+:func:`make_pool` picks the engine: ``backend="local"`` (this module's processes) or
+``backend="ray"`` (:class:`ntsmc_gym.apps.ray_backend.RayPool`, the same ``map`` contract on a
+local Ray or a cluster at ``address``).
+
 >>> run_jobs(abs, [-1, 2, -3], workers=1)
 [1, 2, 3]
 """
@@ -17,7 +21,10 @@ import signal
 from collections.abc import Callable, Iterable
 from typing import Any, TypeVar
 
-__all__ = ["JobPool", "check_workers", "run_jobs"]
+__all__ = ["BACKENDS", "JobPool", "check_backend", "check_workers", "make_pool", "run_jobs"]
+
+#: the engines of :func:`make_pool`
+BACKENDS = ("local", "ray")
 
 T = TypeVar("T")
 R = TypeVar("R")
@@ -100,20 +107,54 @@ class JobPool:
         return results
 
 
-def run_jobs(fn: Callable[[T], R], tasks: Iterable[T], workers: int = 1,
-             progress: Callable[[int, int], None] | None = None) -> list[R]:
-    """``[fn(t) for t in tasks]``, with ``workers`` spawned processes when > 1.
+def check_backend(backend: object, address: object = None) -> tuple[str, str | None]:
+    """``(backend, address)`` validated: ``backend`` in :data:`BACKENDS`; an ``address`` only
+    with ``"ray"`` (:func:`~ntsmc_gym.apps.ray_backend.check_address`). ``ValueError``
+    naming the bad value otherwise."""
+    if backend not in BACKENDS:
+        raise ValueError(f"backend={backend!r}: expected one of {list(BACKENDS)}")
+    if address is not None and backend != "ray":
+        raise ValueError(f"address={address!r} needs backend 'ray' (got {backend!r})")
+    from .ray_backend import check_address
+
+    return str(backend), check_address(address)
+
+
+def make_pool(workers: int | None = 1, backend: str = "local", address: str | None = None,
+              **ray_options: Any) -> Any:
+    """A pool with ``map(fn, tasks, progress)``: :class:`JobPool` (``workers`` processes,
+    ``None`` = 1) or :class:`~ntsmc_gym.apps.ray_backend.RayPool` (``workers``: CPUs of a
+    local Ray, ``None`` = all; ``ray_options`` such as ``task_cpus``)."""
+    backend, address = check_backend(backend, address)
+    if backend == "ray":
+        from .ray_backend import RayPool
+
+        return RayPool(None if workers is None else check_workers(workers), address,
+                       **ray_options)
+    return JobPool(1 if workers is None else workers)
+
+
+def run_jobs(fn: Callable[[T], R], tasks: Iterable[T], workers: int | None = 1,
+             progress: Callable[[int, int], None] | None = None, *, backend: str = "local",
+             address: str | None = None) -> list[R]:
+    """``[fn(t) for t in tasks]``, with ``workers`` spawned processes when > 1 (or as Ray
+    tasks with ``backend="ray"``, :func:`make_pool`).
 
     Args:
         fn: a module-level function (picklable).
         tasks: picklable arguments, one job each.
         workers: processes; 1 runs in this process.
         progress: called as ``progress(done, total)`` after each completed job.
+        backend, address: the engine (:func:`make_pool`); ``"local"`` by default.
 
     Raises:
         KeyboardInterrupt: on Ctrl-C, after the workers were terminated.
         Exception: the first job's exception, after the workers were terminated.
     """
     tasks = list(tasks)
-    with JobPool(min(check_workers(workers), max(1, len(tasks)))) as pool:
+    if backend != "local":
+        with make_pool(workers, backend, address) as pool:
+            return pool.map(fn, tasks, progress)
+    workers = 1 if workers is None else check_workers(workers)
+    with JobPool(min(workers, max(1, len(tasks)))) as pool:
         return pool.map(fn, tasks, progress)

@@ -18,7 +18,7 @@ BENCHMARKS = {
     "env": "the env's step (full scenario) against raw PyBullet stepping of the same robot",
     "ukf": "this UKF against filterpy 2.0.0 on the 12-state arm model",
     "optim": "MCSS against CSS, CMA-ES, DE and random search at equal budgets "
-             "(--suite classic | bbob | ukf)",
+             "(--suite classic | bbob | ukf | tasks)",
     "policies": "predict() time per controller against one RNEA call; tracking table",
     "loop": "env + adaptive UKF + NN-NTSMC closed loop against its irreducible parts",
 }

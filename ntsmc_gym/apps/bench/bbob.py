@@ -248,9 +248,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="dimensions (default 2 5 10 20)")
     p.add_argument("--instances", type=int, default=3,
                    help="use the first N standard instances (default 3: instances 1-3)")
-    p.add_argument("--budgets", type=int, nargs="+", default=[100, 1000], metavar="B",
+    p.add_argument("--budgets", "--budget-multiplier", dest="budgets", type=int, nargs="+",
+                   default=[100, 1000], metavar="B",
                    help="evaluations per dimension, each a separate run (default 100 1000)")
-    p.add_argument("--methods", nargs="+", default=list(METHODS), choices=list(METHODS))
+    p.add_argument("--methods", nargs="+", default=list(METHODS), choices=list(METHOD_LABELS),
+                   help="default: " + " ".join(METHODS) + "; cma adds the package's own "
+                        "CMA-ES (minimize(method='cma'))")
     p.add_argument("--n-agents", type=int, default=20, help="CSS/MCSS population (20)")
     p.add_argument("--out", default=None,
                    help="write the output set (summary.md, runs.csv, ecdf.csv, results.json, "

@@ -21,6 +21,10 @@ Methods (all see only the box and the cost; the box is the only prior knowledge)
   (15 d members); ``de_n``: the same with a swarm-sized population
   (``popsize = max(1, round(N / d))``, i.e. about ``N`` members).
 * ``random``: uniform samples in the box.
+* ``cma``: this package's own CMA-ES (:class:`ntsmc_gym.optim.cmaes.CMAES`, the one behind
+  ``minimize(method="cma")`` and ``tune-ukf --method cma``): lambda = N, active covariance
+  update, restarts without population growth, reflection at the bounds. Not in the default
+  method list (the committed run predates it); ``--methods ... cma`` adds it.
 """
 
 from __future__ import annotations
@@ -43,8 +47,10 @@ METHOD_LABELS = {
     "de": "DE (popsize 15)",
     "de_n": "DE (pop ~N)",
     "random": "random",
+    "cma": "CMA-ES (optim, λ=N)",
 }
-METHODS = tuple(METHOD_LABELS)
+#: the methods of the committed BBOB run (``--methods`` default); ``cma`` is extra
+METHODS = ("mcss", "css", "cmaes", "de", "de_n", "random")
 
 
 class StopRun(Exception):
@@ -204,7 +210,7 @@ def run_method(method: str, obj: BudgetedObjective, seed: int, n_agents: int = 2
     if method not in METHOD_LABELS:
         raise ValueError(f"method={method!r} unknown; choose from {list(METHOD_LABELS)}")
     try:
-        if method in ("mcss", "css"):
+        if method in ("mcss", "css", "cma"):
             _run_swarm(method, obj, seed, n_agents)
         elif method == "cmaes":
             _run_cmaes(obj, seed)

@@ -1,13 +1,16 @@
 """Benchmark: MCSS vs CSS vs differential evolution vs random search at an equal budget.
 
-``ntsmc-gym bench optim [--suite classic|bbob|ukf] [options]``; ``--suite`` picks the problems:
+``ntsmc-gym bench optim [--suite classic|bbob|ukf|tasks] [options]``; ``--suite`` picks the
+problems:
 
 * ``classic`` (default, this module): five textbook functions with the optimum at the box
   centre, ``[--budget 10000] [--seeds 10] [--dims 10 30] [--out table.md] [--json]``;
 * ``bbob``: the COCO/BBOB suite with CMA-ES among the methods (:mod:`.bbob`, needs the
   ``bench`` extra);
 * ``ukf``: the real tuning task, the 6-D UKF noise-covariance cost of
-  :mod:`ntsmc_gym.apps.tuning` on recorded episodes (:mod:`.optim_ukf`).
+  :mod:`ntsmc_gym.apps.tuning` on recorded episodes (:mod:`.optim_ukf`);
+* ``tasks``: MCSS, CSS, CMA-ES and DE through the tuners' own search loop on the UKF and the
+  controller-gain tuning costs, with held-out seeds (:mod:`.optim_tasks`).
 
 Classic suite:
 
@@ -206,7 +209,7 @@ def closing(ratios: dict[str, dict[str, float]]) -> str:
     return "\n".join(lines)
 
 
-SUITES = ("classic", "bbob", "ukf")
+SUITES = ("classic", "bbob", "ukf", "tasks")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -222,6 +225,10 @@ def main(argv: list[str] | None = None) -> int:
         from .optim_ukf import ukf_main
 
         return ukf_main(argv)
+    if known.suite == "tasks":
+        from .optim_tasks import tasks_main
+
+        return tasks_main(argv)
     return classic_main(argv)
 
 
@@ -232,8 +239,9 @@ def classic_main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--suite", choices=SUITES, default="classic",
                         help="classic (this table), bbob (COCO/BBOB suite, CMA-ES; "
-                             "--suite bbob --help) or ukf (the 6-D UKF tuning cost; "
-                             "--suite ukf --help)")
+                             "--suite bbob --help), ukf (the 6-D UKF tuning cost; "
+                             "--suite ukf --help) or tasks (tune-ukf and tune-policy costs "
+                             "with held-out seeds; --suite tasks --help)")
     parser.add_argument("--budget", type=int, default=10000, help="evaluations per run")
     parser.add_argument("--seeds", type=int, default=10, help="number of seeds (0..n-1)")
     parser.add_argument("--dims", type=int, nargs="+", default=[10, 30])

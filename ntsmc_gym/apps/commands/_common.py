@@ -4,11 +4,14 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import shlex
 from collections.abc import Callable, Sequence
+from typing import Any
 
-__all__ = ["add_env_arguments", "add_gains_argument", "command_line", "csv_list",
-           "nonnegative_int", "positive_float", "positive_int"]
+__all__ = ["add_backend_arguments", "add_env_arguments", "add_gains_argument",
+           "backend_options", "command_line", "csv_list", "nonnegative_int", "positive_float",
+           "positive_int", "resolve_workers"]
 
 
 def csv_list(text: str) -> list[str]:
@@ -63,6 +66,40 @@ def add_env_arguments(p: argparse.ArgumentParser) -> None:
                         "depend on it")
     p.add_argument("--delta", type=positive_float, default=None,
                    help="settling band, rad (0.01)")
+
+
+def add_backend_arguments(p: argparse.ArgumentParser) -> None:
+    """``--backend local|ray --address ADDR`` (compare, evaluate, tune-ukf, tune-policy,
+    train): where the jobs run; results do not depend on it."""
+    p.add_argument("--backend", choices=("local", "ray"), default="local",
+                   help="local: processes on this machine (default); ray: Ray tasks, on a "
+                        "local Ray or the cluster at --address (pip install -e .[ray])")
+    p.add_argument("--address", default=None,
+                   help="with --backend ray: join this cluster (auto, HOST:PORT or "
+                        "ray://HOST:10001) instead of starting a local Ray")
+
+
+def backend_options(args: argparse.Namespace) -> dict[str, Any]:
+    """``{"backend": ..., "address": ...}`` of ``args``, checked before any work:
+    :class:`~ntsmc_gym.apps.errors.UserError` for a bad address, ``--address`` without
+    ``--backend ray``, or ``--backend ray`` without Ray installed (saying how to install it)."""
+    from ntsmc_gym.apps.errors import user_errors
+    from ntsmc_gym.apps.jobs import check_backend
+
+    backend, address = user_errors(check_backend, args.backend, args.address)
+    if backend == "ray":
+        from ntsmc_gym.apps.ray_backend import import_ray
+
+        import_ray()
+    return {"backend": backend, "address": address}
+
+
+def resolve_workers(workers: int | None, backend: str, default: int = 1) -> int:
+    """``--workers`` if given; else every CPU with ``--backend ray`` (the local Ray's size;
+    a cluster's own resources decide), else ``default``."""
+    if workers is not None:
+        return workers
+    return (os.cpu_count() or 1) if backend == "ray" else default
 
 
 def command_line(argv: Sequence[str]) -> str:

@@ -1,7 +1,10 @@
-"""The one optimization loop of the tuners: MCSS/CSS ask/tell, costs through ``run_jobs``.
+"""The one optimization loop of the tuners: MCSS, CSS, CMA-ES or DE, costs through a JobPool.
 
-Each population is fixed by the optimizer before it is evaluated and its costs come back in
-order (:meth:`ntsmc_gym.apps.jobs.JobPool.map`), so the result does not depend on ``workers``.
+Every method (:func:`ntsmc_gym.optim.minimize.run_batches`) fixes a population of
+``n_agents`` points before it is evaluated, and its costs come back in order
+(:meth:`ntsmc_gym.apps.jobs.JobPool.map`), so the result does not depend on ``workers``;
+CMA-ES through its ask/tell form, DE through scipy's map-like ``workers`` hook with deferred
+updating.
 """
 
 from __future__ import annotations
@@ -10,8 +13,9 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from ntsmc_gym.apps.jobs import JobPool, check_workers
-from ntsmc_gym.optim import METHODS, OptimizeResult, make_optimizer
+from ntsmc_gym.apps.jobs import check_workers, make_pool
+from ntsmc_gym.optim import OptimizeResult
+from ntsmc_gym.optim.minimize import METHOD_NAMES, run_batches
 
 __all__ = ["check_budget", "check_method", "default_agents", "population_search"]
 
@@ -41,38 +45,52 @@ def default_agents(budget: int) -> int:
 
 
 def check_method(method: object) -> str:
-    """``method`` if it names an optimizer (``"mcss"`` or ``"css"``), else ``ValueError``."""
-    if method not in METHODS:
-        raise ValueError(f"method={method!r}: expected one of {sorted(METHODS)}")
+    """``method`` if it names an optimizer (``"mcss"``, ``"css"``, ``"cma"`` or ``"de"``),
+    else ``ValueError`` listing the valid names."""
+    if method not in METHOD_NAMES:
+        raise ValueError(f"method={method!r}: expected one of {list(METHOD_NAMES)}")
     return str(method)
 
 
 def population_search(cost: Callable[[np.ndarray], float],
                       bounds: Sequence[tuple[float, float]], *, budget: int, n_agents: int,
                       method: str = "mcss", seed: int = 0, workers: int = 1,
-                      progress: bool = True, desc: str = "tuning") -> OptimizeResult:
-    """Minimize ``cost`` over the box ``bounds`` with ``budget`` evaluations.
+                      progress: bool = True, desc: str = "tuning", backend: str = "local",
+                      address: str | None = None) -> OptimizeResult:
+    """Minimize ``cost`` over the box ``bounds`` with at most ``budget`` evaluations.
 
     Args:
         cost: picklable callable, decision vector (d,) -> float (non-finite = worst).
-        bounds: d pairs (low, high).
-        budget, n_agents: evaluations and population size (:func:`check_budget`).
-        method: ``"mcss"`` or ``"css"``. seed: optimizer seed.
+        bounds: d pairs (low, high); no point outside them is evaluated.
+        budget, n_agents: evaluations and population size (:func:`check_budget`); every
+            method evaluates ``budget // n_agents`` populations of ``n_agents`` points.
+        method: ``"mcss"``, ``"css"``, ``"cma"`` (CMA-ES) or ``"de"`` (differential
+            evolution, needs ``n_agents >= 5``). seed: optimizer seed.
         workers: processes evaluating a population (1: in this process).
         progress: a tqdm bar (evaluations) showing the best cost so far.
         desc: the bar's label.
+        backend, address: ``"local"`` processes or ``"ray"`` tasks (a local Ray of
+            ``workers`` CPUs, or the cluster at ``address``); the same result either way.
     """
     check_workers(workers)
-    opt = make_optimizer(bounds, check_method(method), n_agents=n_agents, max_iter=10**9,
-                         max_nfev=int(budget), seed=seed)
+    method = check_method(method)
+    budget, n_agents = int(budget), int(n_agents)
     from tqdm.auto import tqdm
 
-    bar = tqdm(total=opt.total_iter * opt.n_agents, desc=desc, unit="eval",
+    bar = tqdm(total=(budget // n_agents) * n_agents, desc=desc, unit="eval",
                disable=not progress)
-    with bar, JobPool(workers) as pool:  # the workers start once for every population
-        while not opt.done:
-            x = opt.ask()
-            costs = pool.map(cost, list(x), progress=lambda done, total: bar.update(1))
-            opt.tell(np.asarray(costs, dtype=float))
-            bar.set_postfix(best=f"{opt.best_f:.4g}")
-    return opt.result("evaluation budget used")
+    # the workers (or Ray) start once for every population
+    with bar, make_pool(workers, backend, address) as pool:
+
+        def evaluate(x: np.ndarray) -> np.ndarray:
+            costs = pool.map(cost, list(x),  # Ray reports completions in batches
+                             progress=lambda done, total, n0=bar.n: bar.update(n0 + done - bar.n))
+            return np.asarray(costs, dtype=float)
+
+        def show(_iteration: int, _x: np.ndarray, best: float) -> None:
+            bar.set_postfix(best=f"{best:.4g}")
+
+        res = run_batches(evaluate, bounds, method, n_agents=n_agents, max_iter=10**9,
+                          seed=seed, max_nfev=budget, callback=show)
+    res.message = "evaluation budget used"
+    return res
