@@ -162,7 +162,7 @@ def test_readme_scenario_table_is_the_generated_one():
 def test_scenario_table_follows_the_scenarios(monkeypatch):
     monkeypatch.setitem(SCENARIOS, "noise", {**SCENARIOS["noise"], "noise_dof": 7.5})
     row = next(ln for ln in scenario_table_markdown().splitlines() if "`noise_dof`" in ln)
-    assert row == "| `noise_dof` | - | 3 | 7.5 | 3 | 3 | 3 |"
+    assert row == "| `noise_dof` | - | 3 | 7.5 | 3 | 3 | 3 | 3 |"
 
 
 # ---------------------------------------------------------------------- validation

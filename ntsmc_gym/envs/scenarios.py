@@ -69,6 +69,9 @@ SCENARIOS: dict[str, dict] = {
     "disturbance": dict(_DISTURBANCE),
     "mismatch": dict(_MISMATCH),
     "full": {**_NOISE, **_DISTURBANCE, **_MISMATCH},
+    # the reaching phase: ``full`` started 0.1 rad off the reference on every joint (random
+    # signs per episode), so the controllers must first reach the sliding surface
+    "reaching": {**_NOISE, **_DISTURBANCE, **_MISMATCH, "initial_error": 0.1},
 }
 """Scenario name -> keyword overrides (see the README's table, :func:`scenario_table_markdown`)."""
 

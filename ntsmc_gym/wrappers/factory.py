@@ -11,6 +11,7 @@ import gymnasium as gym
 
 from .augmented import AugmentedUKFObservation
 from .finite_difference import FiniteDifferenceObservation
+from .tuned import load_tuned_covariances
 from .ukf_observation import OracleUKFObservation, UKFObservation
 
 __all__ = ["OBSERVERS", "make_observer"]
@@ -40,7 +41,8 @@ def make_observer(env: gym.Env, name: str | os.PathLike = "adaptive", **kwargs) 
     ``"oracle"`` :class:`OracleUKFObservation` (analysis only); ``"augmented"``
     :class:`AugmentedUKFObservation` (also estimates the joint-torque disturbance, adds
     ``tau_dist_hat`` to the observation); any other string or path that
-    ends in ``.json``: a UKF with those tuned covariances.  ``kwargs`` go to the wrapper.
+    ends in ``.json``: a UKF with those tuned covariances (the augmented UKF with fixed tuned Q and
+    R if the file's ``filter`` is ``"augmented"``).  ``kwargs`` go to the wrapper.
 
     >>> import gymnasium as gym, ntsmc_gym
     >>> env = make_observer(gym.make("ntsmc_gym/ArmTracking-v0"), "fd")
@@ -51,6 +53,10 @@ def make_observer(env: gym.Env, name: str | os.PathLike = "adaptive", **kwargs) 
     if isinstance(name, str) and name in OBSERVERS:
         return OBSERVERS[name](env, **kwargs)
     if isinstance(name, str | os.PathLike) and Path(name).suffix == ".json":
-        return UKFObservation(env, covariances=name, **kwargs)  # missing file -> clear error
+        tuned = load_tuned_covariances(name)  # missing or bad file -> clear error
+        if tuned.filter == "augmented":
+            return AugmentedUKFObservation(env, covariances="fixed", Q=tuned.Q_diag,
+                                           R=tuned.R_diag, **kwargs)
+        return UKFObservation(env, covariances=name, **kwargs)
     raise ValueError(f"unknown observer {name!r}: expected one of {list(OBSERVERS)} or a path "
                      "to a tuned-covariance .json file")

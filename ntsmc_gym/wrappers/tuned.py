@@ -9,11 +9,15 @@ File format (JSON object, UTF-8)::
       "cost": 0.0123,                 # best cost found (float, finite)
       "seeds": [0, 1, 2],             # episode seeds used by the tuning cost (list of int)
       "robot": "puma560",             # robot name or URDF path the tuning ran on (str)
+      "filter": "ukf",                # optional: "ukf" (default) or "augmented"
       ...                             # any further keys are kept in ``extra``
     }
 
-``len(Q_diag) == 2 n``; ``len(R_diag)`` is ``n`` (positions measured) or ``2 n`` (positions and
-velocities). Files are written atomically (temp file in the same directory, then ``os.replace``).
+``len(Q_diag) == 2 n`` for ``"filter": "ukf"`` (state ``[q, dq]``) and ``3 n`` for
+``"augmented"`` (state ``[q, dq, d]``, ``d`` the joint-torque disturbance in N·m, its entries
+the random-walk variances per control step, (N·m)²; read by
+:class:`~ntsmc_gym.wrappers.AugmentedUKFObservation` through ``make_observer``);
+``len(R_diag)`` is ``n`` (positions measured) or ``2 n`` (positions and velocities). Files are written atomically (temp file in the same directory, then ``os.replace``).
 """
 
 from __future__ import annotations
@@ -29,14 +33,18 @@ import numpy as np
 
 from ntsmc_gym.atomic import atomic_write_text
 
-__all__ = ["TunedCovariances", "load_tuned_covariances", "save_tuned_covariances"]
+__all__ = ["FILTER_KINDS", "TunedCovariances", "load_tuned_covariances",
+           "save_tuned_covariances"]
 
 _REQUIRED = ("Q_diag", "R_diag", "scenario", "cost", "seeds", "robot")
+#: filter kinds of a tuned file -> state blocks per joint (q, dq [, d])
+FILTER_KINDS = {"ukf": 2, "augmented": 3}
 
 
 @dataclass(frozen=True)
 class TunedCovariances:
-    """Diagonals of Q ``(2n,)`` and R ``(n,)`` or ``(2n,)`` plus the tuning's provenance."""
+    """Diagonals of Q ``(2n,)`` (``(3n,)`` for the augmented filter) and R ``(n,)`` or
+    ``(2n,)``, the filter kind and the tuning's provenance."""
 
     Q_diag: np.ndarray
     R_diag: np.ndarray
@@ -45,10 +53,11 @@ class TunedCovariances:
     seeds: tuple[int, ...]
     robot: str
     extra: dict[str, Any] = field(default_factory=dict)
+    filter: str = "ukf"
 
     @property
     def n_joints(self) -> int:
-        return self.Q_diag.shape[0] // 2
+        return self.Q_diag.shape[0] // FILTER_KINDS[self.filter]
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -59,6 +68,7 @@ class TunedCovariances:
             "cost": float(self.cost),
             "seeds": [int(s) for s in self.seeds],
             "robot": self.robot,
+            "filter": self.filter,
         }
 
 
@@ -80,11 +90,17 @@ def _validate(data: Any, where: str) -> TunedCovariances:
     missing = [k for k in _REQUIRED if k not in data]
     if missing:
         raise ValueError(f"{where}: missing key(s) {missing}; required {list(_REQUIRED)}")
+    kind = data.get("filter", "ukf")
+    if not isinstance(kind, str) or kind not in FILTER_KINDS:
+        raise ValueError(f"{where}: filter must be one of {list(FILTER_KINDS)}, got {kind!r}")
+    blocks = FILTER_KINDS[kind]
     q = _diag("Q_diag", data["Q_diag"], where)
     r = _diag("R_diag", data["R_diag"], where)
-    if q.size % 2:
-        raise ValueError(f"{where}: Q_diag must have 2n entries (state [q, dq]), got {q.size}")
-    n = q.size // 2
+    if q.size % blocks:
+        state = "[q, dq]" if blocks == 2 else "[q, dq, d]"
+        raise ValueError(f"{where}: Q_diag must have {blocks}n entries for filter {kind!r} "
+                         f"(state {state}), got {q.size}")
+    n = q.size // blocks
     if r.size not in (n, 2 * n):
         raise ValueError(f"{where}: R_diag must have {n} or {2 * n} entries, got {r.size}")
     cost = data["cost"]
@@ -98,9 +114,9 @@ def _validate(data: Any, where: str) -> TunedCovariances:
     for key in ("scenario", "robot"):
         if not isinstance(data[key], str):
             raise ValueError(f"{where}: {key} must be a string, got {data[key]!r}")
-    extra = {k: v for k, v in data.items() if k not in _REQUIRED}
+    extra = {k: v for k, v in data.items() if k not in _REQUIRED and k != "filter"}
     return TunedCovariances(q, r, data["scenario"], float(cost), tuple(seeds), data["robot"],
-                            extra)
+                            extra, kind)
 
 
 def load_tuned_covariances(path: str | os.PathLike) -> TunedCovariances:

@@ -7,18 +7,28 @@ import os
 
 from ntsmc_gym.apps.errors import user_errors
 
-from ._common import add_env_arguments, add_gains_argument, command_line, csv_list, positive_int
+from ._common import (
+    add_backend_arguments,
+    add_env_arguments,
+    add_gains_argument,
+    backend_options,
+    command_line,
+    csv_list,
+    positive_int,
+    resolve_workers,
+)
 
 NAME = "compare"
 HELP = "every policy on every scenario with the same seeds (Markdown report, plots)"
 
-DEFAULT_POLICIES = "pd,ctc,smc,ntsmc,nn-ntsmc,ppo,sac,td3"
-DEFAULT_SCENARIOS = "nominal,noise,disturbance,mismatch,full"
+DEFAULT_POLICIES = "zero,pd,pid,ctc,smc,sta,ntsmc,ntsmc-sat,nn-off,nn-ntsmc,ppo,sac,td3"
+DEFAULT_SCENARIOS = "nominal,noise,disturbance,mismatch,full,reaching"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--policies", type=csv_list, default=csv_list(DEFAULT_POLICIES),
-                   help=f"comma-separated ({DEFAULT_POLICIES})")
+                   help=f"comma-separated ({DEFAULT_POLICIES}); also ppo-residual, "
+                        "sac-residual, td3-residual or SB3 .zip paths")
     p.add_argument("--scenarios", type=csv_list, default=csv_list(DEFAULT_SCENARIOS),
                    help=f"comma-separated ({DEFAULT_SCENARIOS})")
     p.add_argument("--episodes", type=positive_int, default=None,
@@ -30,7 +40,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", default="results/compare",
                    help="output directory (results/compare), replaced whole")
     add_gains_argument(p)
+    p.add_argument("--trust-checkpoint", action="store_true",
+                   help="allow loading checkpoint formats that can run code (SB3 pickles, "
+                        "VecNormalize .pkl); only for files you trust (README)")
     add_env_arguments(p)
+    add_backend_arguments(p)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -42,9 +56,12 @@ def run(args: argparse.Namespace) -> int:
     seconds = args.episode_seconds
     if seconds is None and args.quick:
         seconds = 2.0
-    workers = args.workers
-    if workers is None:
-        workers = min(2, os.cpu_count() or 1) if args.quick else 1
+    from ntsmc_gym.apps.evaluation.predictors import set_trust_checkpoints
+
+    set_trust_checkpoints(args.trust_checkpoint)
+    opts = backend_options(args)  # --backend/--address, checked before any work
+    workers = resolve_workers(args.workers, opts["backend"],
+                              min(2, os.cpu_count() or 1) if args.quick else 1)
     settings = user_errors(EvalSettings, robot=args.robot, observer=args.observer,
                            episode_seconds=seconds, gains=args.gains,
                            **({"delta": args.delta} if args.delta else {}))
@@ -52,5 +69,5 @@ def run(args: argparse.Namespace) -> int:
     user_errors(check_inputs, args.policies, args.scenarios, args.seed, settings)
     compare_command(policies=args.policies, scenarios=args.scenarios, episodes=episodes,
                     seed=args.seed, out=output, settings=settings, workers=workers,
-                    command=command_line(args.argv), check=False)
+                    command=command_line(args.argv), check=False, **opts)
     return 0

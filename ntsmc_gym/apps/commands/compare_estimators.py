@@ -4,6 +4,12 @@ mis-scaled filters on held-out episodes; prints a Markdown table.
 ``ntsmc-gym compare-estimators --tuned ntsmc_gym/tuned/puma560_noise.json --seeds 100-109
 --episode-seconds 4 --also "NIS-tuned=nis.json" --out table.md``. Rows:
 :func:`ntsmc_gym.apps.tuning.compare_estimators`.
+
+``--closed-loop``: instead of replaying recorded data, run each estimator in closed loop under
+``--policies`` on every one of ``--scenarios`` (the shipped tuned files of each scenario;
+:mod:`ntsmc_gym.apps.evaluation.estimator_study`), e.g. ``ntsmc-gym compare-estimators
+--closed-loop --scenarios nominal,noise,disturbance,mismatch,full --policies ctc,nn-ntsmc
+--seeds 100-104 --workers 2 --out study.json``.
 """
 
 from __future__ import annotations
@@ -13,7 +19,7 @@ from pathlib import Path
 
 from ntsmc_gym.apps.errors import UserError, user_errors
 
-from ._common import positive_float
+from ._common import csv_list, positive_float, positive_int
 from .tune_ukf import flatten_seeds, seed_list
 
 NAME = "compare-estimators"
@@ -38,6 +44,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="further tuned files as rows (repeatable)")
     parser.add_argument("--out", default=None,
                         help="also write the table to this file (.json: the numbers as JSON)")
+    parser.add_argument("--closed-loop", action="store_true",
+                        help="run the estimators in closed loop under --policies on "
+                             "--scenarios (default gains) instead of replaying data")
+    parser.add_argument("--scenarios", type=csv_list, default=None,
+                        help="closed loop: comma-separated scenarios (default: --scenario)")
+    parser.add_argument("--policies", type=csv_list, default=csv_list("ctc,nn-ntsmc"),
+                        help="closed loop: comma-separated policies (ctc,nn-ntsmc)")
+    parser.add_argument("--workers", type=positive_int, default=1,
+                        help="closed loop: parallel processes (1); results do not depend on it")
 
 
 def parse_also(items: list[str]) -> dict[str, str]:
@@ -63,6 +78,8 @@ def run(args: argparse.Namespace) -> int:
         comparison_table,
     )
 
+    if args.closed_loop:
+        return run_closed_loop(args)
     tuned = args.tuned if args.tuned is not None else str(tuned_path(args.robot, args.scenario))
     others = parse_also(args.also)
     if args.out is not None:
@@ -79,6 +96,42 @@ def run(args: argparse.Namespace) -> int:
                                          "robot": args.robot, "scenario": args.scenario,
                                          "episode_seconds": args.episode_seconds,
                                          "off_factor": args.off_factor, "rows": results})
+        else:
+            atomic_write_text(args.out, table)
+        print(f"wrote {args.out}")
+    return 0
+
+
+def run_closed_loop(args: argparse.Namespace) -> int:
+    """``--closed-loop``: every estimator row under every policy and scenario; 0 on success."""
+    from ntsmc_gym.apps.evaluation import EvalSettings
+    from ntsmc_gym.apps.evaluation.estimator_study import (
+        estimator_study,
+        estimator_study_markdown,
+    )
+    from ntsmc_gym.apps.evaluation.runs import check_inputs, progress_bar
+    from ntsmc_gym.apps.outputs import atomic_write_json, atomic_write_text, check_output_path
+
+    if args.tuned is not None or args.also:
+        raise UserError("--closed-loop uses the shipped tuned files of each scenario; "
+                        "--tuned and --also apply to the replay comparison only")
+    scenarios = args.scenarios or [args.scenario]
+    seeds = flatten_seeds(args.seeds)
+    if args.out is not None:
+        user_errors(check_output_path, args.out, kind="file")
+    settings = user_errors(EvalSettings, robot=args.robot, episode_seconds=args.episode_seconds,
+                           gains="default")
+    user_errors(check_inputs, args.policies, scenarios, min(seeds), settings)
+    study = estimator_study(scenarios, args.policies, seeds, args.robot, args.episode_seconds,
+                            args.workers, progress=progress_bar("compare-estimators"))
+    table = estimator_study_markdown(study)
+    print(table, end="")
+    if args.out is not None:
+        if Path(args.out).suffix.lower() == ".json":
+            atomic_write_json(args.out, {"scenarios": scenarios, "policies": args.policies,
+                                         "seeds": list(seeds), "robot": args.robot,
+                                         "episode_seconds": args.episode_seconds,
+                                         "gains": "default", **study})
         else:
             atomic_write_text(args.out, table)
         print(f"wrote {args.out}")

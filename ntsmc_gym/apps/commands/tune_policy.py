@@ -12,7 +12,14 @@ import argparse
 
 from ntsmc_gym.apps.errors import UserError, user_errors
 
-from ._common import nonnegative_int, positive_float, positive_int
+from ._common import (
+    add_backend_arguments,
+    backend_options,
+    nonnegative_int,
+    positive_float,
+    positive_int,
+    resolve_workers,
+)
 from .tune_ukf import flatten_seeds, seed_list
 
 NAME = "tune-policy"
@@ -22,7 +29,7 @@ HELP = "tune a controller's gains with MCSS on training seeds"
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The options of ``tune-policy``."""
     parser.add_argument("--policy", required=True,
-                        help="pd, ctc, smc, ntsmc, ntsmc-sat or nn-ntsmc")
+                        help="pd, pid, ctc, smc, sta, ntsmc, ntsmc-sat, nn-ntsmc or nn-off")
     parser.add_argument("--scenario", default="full", help="environment scenario (full)")
     parser.add_argument("--observer", default="adaptive",
                         help="none, fd, fixed, adaptive (default), oracle or a tuned .json")
@@ -34,17 +41,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "keep them apart from the evaluation seeds")
     parser.add_argument("--episode-seconds", type=positive_float, default=2.0,
                         help="training episode length, s (2)")
-    parser.add_argument("--workers", type=positive_int, default=1,
-                        help="parallel processes (1); the result does not depend on it")
+    parser.add_argument("--workers", type=positive_int, default=None,
+                        help="parallel processes (1; with --backend ray: the local Ray's CPUs, "
+                             "all by default); the result does not depend on it")
     parser.add_argument("--out", default="gains.json", help="output gains JSON (gains.json)")
     parser.add_argument("--robot", default="puma560", help="puma560 (default), ur5 or a URDF")
-    parser.add_argument("--method", choices=("mcss", "css"), default="mcss",
-                        help="optimizer (mcss)")
+    parser.add_argument("--method", choices=("mcss", "css", "cma", "de"), default="mcss",
+                        help="optimizer: mcss (default), css, cma (CMA-ES) or de "
+                             "(differential evolution); same budget for each")
     parser.add_argument("--optimizer-seed", type=nonnegative_int, default=0,
                         help="optimizer seed (0)")
     parser.add_argument("--chattering-weight", type=float, default=None,
                         help="λ of the cost RMSE + λ·chattering/τmax, rad·s (1e-4)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_backend_arguments(parser)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -67,8 +77,9 @@ def run(args: argparse.Namespace) -> int:
         raise UserError("--out must name a file")
     user_errors(check_output_path, args.out, kind="file")
     user_errors(check_policy_setup, config)
-    res = tune_policy(config, workers=args.workers, progress=not args.no_progress,
-                      out=args.out)
+    opts = backend_options(args)  # --backend/--address, checked before any work
+    res = tune_policy(config, workers=resolve_workers(args.workers, opts["backend"]),
+                      progress=not args.no_progress, out=args.out, **opts)
     print(f"{config.policy} on {config.scenario} ({config.observer}), seeds "
           f"{list(config.seeds)}: cost (RMSE + λ·chattering/τmax) {res.cost:.6g} rad after "
           f"{res.optimizer.nfev} evaluations (defaults {res.default_cost:.6g} rad)")

@@ -2,7 +2,8 @@
 
 ``ntsmc-gym tune-ukf --scenario noise --budget 400 --episode-seconds 4 --episode-seeds 0 1 2
 --seed 0 --out tuned.json`` writes a tuned-covariance file (``--observer tuned.json`` of the
-other commands). Method and cost: :mod:`ntsmc_gym.apps.tuning.ukf`.
+other commands); ``--filter augmented`` tunes the disturbance-augmented UKF instead. Method
+and cost: :mod:`ntsmc_gym.apps.tuning.ukf`.
 """
 
 from __future__ import annotations
@@ -11,7 +12,14 @@ import argparse
 
 from ntsmc_gym.apps.errors import UserError, user_errors
 
-from ._common import nonnegative_int, positive_float, positive_int
+from ._common import (
+    add_backend_arguments,
+    backend_options,
+    nonnegative_int,
+    positive_float,
+    positive_int,
+    resolve_workers,
+)
 
 NAME = "tune-ukf"
 HELP = "tune the UKF's Q/R with MCSS on recorded episodes"
@@ -40,10 +48,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", default="tuned.json", help="output JSON file (tuned.json)")
     parser.add_argument("--cost", choices=("rmse", "nis"), default="rmse",
                         help="rmse: against the simulator's truth (default); nis: truth-free")
-    parser.add_argument("--method", choices=("mcss", "css"), default="mcss",
-                        help="optimizer (mcss)")
-    parser.add_argument("--workers", type=positive_int, default=1,
-                        help="parallel processes (1); the result does not depend on it")
+    parser.add_argument("--method", choices=("mcss", "css", "cma", "de"), default="mcss",
+                        help="optimizer: mcss (default), css, cma (CMA-ES) or de "
+                             "(differential evolution); same budget for each")
+    parser.add_argument("--workers", type=positive_int, default=None,
+                        help="parallel processes (1; with --backend ray: the local Ray's CPUs, "
+                             "all by default); the result does not depend on it")
     parser.add_argument("--seed", "--optimizer-seed", dest="optimizer_seed", type=nonnegative_int,
                         default=0, help="optimizer seed (0)")
     parser.add_argument("--robot", default="puma560", help="puma560 (default), ur5 or a URDF")
@@ -54,7 +64,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="seeds of the tuning episodes: 0 1 2, 0,1,2 or 0-2 (0 1 2)")
     parser.add_argument("--groups", choices=("arm", "joint", "one"), default="arm",
                         help="sharing of Q/R entries between joints (arm: joints 1-3, 4-6)")
+    parser.add_argument("--filter", choices=("ukf", "augmented"), default="ukf",
+                        help="ukf: state [q, dq] (default); augmented: [q, dq, d] with the "
+                             "joint-torque disturbance d, whose random-walk std is tuned too")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_backend_arguments(parser)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -65,13 +79,16 @@ def run(args: argparse.Namespace) -> int:
     config = user_errors(
         UKFTuningConfig, scenario=args.scenario, budget=args.budget,
         seeds=flatten_seeds(args.episode_seeds), cost=args.cost, robot=args.robot,
-        episode_seconds=args.episode_seconds, groups=args.groups, method=args.method,
+        episode_seconds=args.episode_seconds, groups=args.groups, filter=args.filter,
+        method=args.method,
         optimizer_seed=args.optimizer_seed)
     if not args.out:
         raise UserError("--out must name a file")
     user_errors(check_output_path, args.out, kind="file")
     user_errors(check_ukf_setup, config)
-    res = tune_ukf(config, workers=args.workers, progress=not args.no_progress, out=args.out)
+    opts = backend_options(args)  # --backend/--address, checked before any work
+    res = tune_ukf(config, workers=resolve_workers(args.workers, opts["backend"]),
+                   progress=not args.no_progress, out=args.out, **opts)
     print(f"best {config.cost} cost {res.cost:.6g} after {res.optimizer.nfev} evaluations "
           f"({config.method}, seeds {list(config.seeds)})")
     for name, v in zip(res.names, res.theta, strict=True):

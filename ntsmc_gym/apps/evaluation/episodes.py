@@ -154,9 +154,11 @@ def run_task(task: EpisodeTask) -> tuple[dict[str, Any], EpisodeTrace | None]:
     return metrics, (tr if task.keep_trace else None)
 
 
-def run_tasks(tasks: Sequence[EpisodeTask], workers: int = 1,
-              progress: Callable[[int, int], None] | None = None
+def run_tasks(tasks: Sequence[EpisodeTask], workers: int | None = 1,
+              progress: Callable[[int, int], None] | None = None, *, backend: str = "local",
+              address: str | None = None
               ) -> list[tuple[dict[str, Any], EpisodeTrace | None]]:
-    """Run ``tasks`` (results in task order, independent of ``workers``; see
+    """Run ``tasks`` (results in task order, independent of ``workers`` and of ``backend``,
+    ``"local"`` processes or ``"ray"`` tasks at ``address``; see
     :func:`ntsmc_gym.apps.jobs.run_jobs`)."""
-    return run_jobs(run_task, tasks, workers, progress)
+    return run_jobs(run_task, tasks, workers, progress, backend=backend, address=address)

@@ -78,6 +78,7 @@ def markdown_report(rows: Sequence[Mapping[str, Any]], policies: Sequence[str],
                                         else "defaults")
                              for p in policies if "checkpoint" not in used.get(p, set()))
                  + ".")
+    lines += _tuning_provenance(tuned)
     budgets = []
     for p in policies:
         rec = BASELINE_DIR / p / "train_config.json"
@@ -115,3 +116,31 @@ def markdown_report(rows: Sequence[Mapping[str, Any]], policies: Sequence[str],
     return "\n".join(lines)
 
 
+
+
+def _tuning_provenance(tuned: dict[str, list[str]]) -> list[str]:
+    """One report line per distinct tuning setup of the gains files used: optimizer, budget,
+    training seeds, episode length, observer and λ, read from the files themselves."""
+    from ntsmc_gym.apps.evaluation.predictors import GAINS_DIR
+
+    setups: dict[str, list[str]] = {}
+    for names in tuned.values():
+        for name in names:
+            try:
+                rec = json.loads((GAINS_DIR / name).read_text(encoding="utf-8"))
+                seeds = [int(s) for s in rec["seeds"]]
+                key = (f"{rec['method']} budget {int(rec['budget'])} on `{rec['scenario']}` "
+                       f"with the `{rec['observer']}` observer, training seeds "
+                       f"{_seed_span(seeds)}, {float(rec['episode_seconds']):g} s episodes, "
+                       f"cost RMSE + {float(rec['chattering_weight']):g}·chattering/τmax")
+            except (OSError, ValueError, KeyError, TypeError):
+                continue
+            setups.setdefault(key, []).append(name)
+    return [f"- Tuning of those gains ({len(v)} files): {k}." for k, v in setups.items()]
+
+
+def _seed_span(seeds: list[int]) -> str:
+    s = sorted(seeds)
+    if s == list(range(s[0], s[-1] + 1)) and len(s) > 2:
+        return f"{s[0]}–{s[-1]}"
+    return ", ".join(map(str, s))

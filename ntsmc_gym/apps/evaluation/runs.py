@@ -44,6 +44,10 @@ def _progress(label: str):
     return cb
 
 
+#: public name of the episode progress bar (``progress_bar(label)`` -> ``cb(done, total)``)
+progress_bar = _progress
+
+
 def _plots_for(traces: Mapping[str, EpisodeTrace], out: Path, prefix: str,
                delta: float, title: str) -> list[str]:
     from . import plots
@@ -122,12 +126,14 @@ def _print_rows(rows: Sequence[Mapping[str, Any]]) -> None:
 def evaluate_command(policy: str, scenario: str, episodes: int, seed: int,
                      out: str | Path | OutputSet, settings: EvalSettings, workers: int = 1,
                      render: bool = False,
-                     command: str = "", quiet: bool = False, check: bool = True
+                     command: str = "", quiet: bool = False, check: bool = True,
+                     backend: str = "local", address: str | None = None
                      ) -> list[dict[str, Any]]:
     """Evaluate one policy on one scenario over seeds ``seed .. seed+episodes-1``; writes the
     output set ``out`` (a directory or an :class:`OutputSet`): ``report.md``,
     ``results.csv``, ``results.json``, the plots (and ``episode.gif`` with ``render``).
-    ``check=False`` skips :func:`check_inputs` (the caller ran it)."""
+    ``check=False`` skips :func:`check_inputs` (the caller ran it). ``backend``/``address``:
+    where the episodes run (:func:`~ntsmc_gym.apps.jobs.make_pool`)."""
     if check:
         check_inputs([policy], [scenario], seed, settings)
     output = out if isinstance(out, OutputSet) else OutputSet(out)  # checks the path first
@@ -137,7 +143,8 @@ def evaluate_command(policy: str, scenario: str, episodes: int, seed: int,
              for i, s in enumerate(seeds)]
     revision = git_revision()
     t0 = time.perf_counter()
-    res = run_tasks(tasks, workers, progress=None if quiet else _progress(f"evaluate {label}"))
+    res = run_tasks(tasks, workers, progress=None if quiet else _progress(f"evaluate {label}"),
+                    backend=backend, address=address)
     rows = [m for m, _ in res]
     summary = summary_table(rows, [label], [scenario])
     with output as staging:
@@ -173,11 +180,13 @@ def evaluate_command(policy: str, scenario: str, episodes: int, seed: int,
 
 def compare_command(policies: Sequence[str], scenarios: Sequence[str], episodes: int, seed: int,
                     out: str | Path | OutputSet, settings: EvalSettings,
-                    workers: int = 1, command: str = "", quiet: bool = False, check: bool = True
+                    workers: int = 1, command: str = "", quiet: bool = False, check: bool = True,
+                    backend: str = "local", address: str | None = None
                     ) -> list[dict[str, Any]]:
     """Every policy on every scenario with the same seeds; writes the output set ``out`` (a
     directory or an :class:`OutputSet`): ``report.md``, ``results.csv``, ``results.json`` and
-    the PNGs. ``check=False`` skips :func:`check_inputs` (the caller ran it)."""
+    the PNGs. ``check=False`` skips :func:`check_inputs` (the caller ran it).
+    ``backend``/``address``: where the episodes run (:func:`~ntsmc_gym.apps.jobs.make_pool`)."""
     if check:
         check_inputs(policies, scenarios, seed, settings)
     output = out if isinstance(out, OutputSet) else OutputSet(out)  # checks the path first
@@ -188,7 +197,8 @@ def compare_command(policies: Sequence[str], scenarios: Sequence[str], episodes:
              for i, s in enumerate(seeds)]
     revision = git_revision()
     t0 = time.perf_counter()
-    res = run_tasks(tasks, workers, progress=None if quiet else _progress("compare"))
+    res = run_tasks(tasks, workers, progress=None if quiet else _progress("compare"),
+                    backend=backend, address=address)
     rows = [m for m, _ in res]
     summary = summary_table(rows, labels, scenarios)
     with output as staging:

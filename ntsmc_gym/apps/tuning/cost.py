@@ -1,10 +1,11 @@
 """The UKF tuning cost: replay recorded episodes through a candidate filter and score it.
 
 Every candidate (Q, R) replays exactly the same recorded measurements and applied torques
-(:mod:`.recording`) through the :class:`~ntsmc_gym.wrappers.UKFObservation` the controllers
-use, so the cost is a deterministic function of the decision vector. The data-collection
-controller does not use the estimate, so the scored trajectories do not depend on the
-candidate; a filter that is good on this data is then used in closed loop.
+(:mod:`.recording`) through the :class:`~ntsmc_gym.wrappers.UKFObservation` (or
+:class:`~ntsmc_gym.wrappers.AugmentedUKFObservation`) the controllers use, so the cost is a
+deterministic function of the decision vector. The data-collection controller does not use
+the estimate, so the scored trajectories do not depend on the candidate; a filter that is
+good on this data is then used in closed loop.
 
 ``cost="rmse"`` (truth from ``info``): per episode,
 ``J = 0.5 (RMSE(q_hat - q) / RMSE(z - q) + RMSE(dq_hat - dq) / RMSE(v_fd - dq))``: the fraction
@@ -35,8 +36,8 @@ from ntsmc_gym.spec import task_spec
 from .parameterization import CovarianceParameterization
 from .recording import EpisodeRecord, ReplayEnv
 
-__all__ = ["COSTS", "DIVERGED_COST", "FixedUKF", "UKFTuningCost", "episode_metrics",
-           "replay_estimator"]
+__all__ = ["COSTS", "DIVERGED_COST", "FixedAugmentedUKF", "FixedUKF", "UKFTuningCost",
+           "episode_metrics", "replay_estimator"]
 
 #: cost of a diverged or non-finite run (large, finite, so the optimizer can rank it)
 DIVERGED_COST = 1e6
@@ -60,6 +61,21 @@ class FixedUKF:
 
         return UKFObservation(env, covariances="fixed", Q=np.asarray(self.Q_diag),
                               R=np.asarray(self.R_diag))
+
+
+@dataclass(frozen=True)
+class FixedAugmentedUKF:
+    """Picklable estimator factory: ``AugmentedUKFObservation`` with fixed diagonal Q (3n,),
+    state ``[q, dq, d]``, and fixed R."""
+
+    Q_diag: tuple[float, ...]
+    R_diag: tuple[float, ...]
+
+    def __call__(self, env: gym.Env) -> gym.Env:
+        from ntsmc_gym.wrappers import AugmentedUKFObservation
+
+        return AugmentedUKFObservation(env, covariances="fixed", Q=np.asarray(self.Q_diag),
+                                       R=np.asarray(self.R_diag))
 
 
 def replay_estimator(episode: EpisodeRecord, make_estimator: EstimatorFactory
@@ -155,10 +171,12 @@ class UKFTuningCost:
             val = abs(float(np.mean([m["mean_nis"] for m in metrics])) - self.dim_z)
         return val if np.isfinite(val) else DIVERGED_COST
 
-    def factory(self, theta: np.ndarray) -> FixedUKF:
-        """Estimator factory of decision vector ``theta`` (fixed-Q/R UKF)."""
+    def factory(self, theta: np.ndarray) -> FixedUKF | FixedAugmentedUKF:
+        """Estimator factory of decision vector ``theta`` (fixed-Q/R UKF, or the augmented
+        UKF if the parameterization's filter is ``"augmented"``)."""
         q_diag, r_diag = self.param.to_diagonals(theta)
-        return FixedUKF(tuple(map(float, q_diag)), tuple(map(float, r_diag)))
+        kind = FixedAugmentedUKF if self.param.filter == "augmented" else FixedUKF
+        return kind(tuple(map(float, q_diag)), tuple(map(float, r_diag)))
 
     def __call__(self, theta: np.ndarray) -> float:
         return self.score(self.runs(self.factory(theta)))

@@ -40,25 +40,29 @@ def _summary(metrics: list[dict[str, float]]) -> dict[str, float]:
 
 @dataclass(frozen=True)
 class _FileUKF:
-    """Estimator factory: ``UKFObservation`` with the covariances of a tuned file."""
+    """Estimator factory: the UKF (or augmented UKF) of a tuned file (``make_observer``)."""
 
     path: str
 
     def __call__(self, env: gym.Env) -> gym.Env:
-        from ntsmc_gym.wrappers import UKFObservation
+        from ntsmc_gym.wrappers import make_observer
 
-        return UKFObservation(env, covariances=self.path)
+        return make_observer(env, self.path)
 
 
 def _estimators(path: str, off: float, others: Mapping[str, str | os.PathLike]
                 ) -> dict[str, EstimatorFactory]:
     from ntsmc_gym.wrappers import (
+        AugmentedUKFObservation,
         OracleUKFObservation,
         UKFObservation,
         load_tuned_covariances,
     )
 
     tc = load_tuned_covariances(path)
+    if tc.filter != "ukf":
+        raise ValueError(f"{path}: the compared file must tune the plain UKF (filter 'ukf'), "
+                         f"got filter {tc.filter!r}; pass augmented files as further rows")
     q, r = tc.Q_diag, tc.R_diag
 
     def fixed(qd: np.ndarray, rd: np.ndarray) -> FixedUKF:
@@ -70,6 +74,7 @@ def _estimators(path: str, off: float, others: Mapping[str, str | os.PathLike]
         "oracle (true R, default Q)": lambda e: OracleUKFObservation(e),
         "oracle R + tuned Q": lambda e: OracleUKFObservation(e, Q=q),
         "fixed default": lambda e: UKFObservation(e, covariances="fixed"),
+        "augmented (Sage-Husa R)": lambda e: AugmentedUKFObservation(e),
         f"tuned Q,R x{off:g}": fixed(q * off, r * off),
         f"tuned Q,R /{off:g}": fixed(q / off, r / off),
         f"tuned Q x{off:g}": fixed(q * off, r),
@@ -92,7 +97,7 @@ def check_comparison(tuned: str | os.PathLike, others: Mapping[str, str | os.Pat
         ValueError / FileNotFoundError: naming the bad file, seed, duration, factor or option.
     """
     from ntsmc_gym.rollout import make_env
-    from ntsmc_gym.wrappers import UKFObservation, load_tuned_covariances
+    from ntsmc_gym.wrappers import load_tuned_covariances, make_observer
 
     seeds = check_seeds(seeds)
     check_seconds(episode_seconds)
@@ -105,7 +110,7 @@ def check_comparison(tuned: str | os.PathLike, others: Mapping[str, str | os.Pat
     env = make_env(robot, scenario, "none", episode_seconds=episode_seconds, **overrides)
     try:
         for p in paths:
-            UKFObservation(env, covariances=p)
+            make_observer(env, p)
     finally:
         env.close()
     return seeds
@@ -127,6 +132,8 @@ def compare_estimators(tuned: str | os.PathLike, seeds: Sequence[int] = tuple(ra
       (true R from ``info`` each step): analysis only;
     * ``oracle R + tuned Q``: the oracle's true R with the tuned Q (isolates R);
     * ``fixed default``: ``UKFObservation(env, "fixed")``;
+    * ``augmented (Sage-Husa R)``: :class:`~ntsmc_gym.wrappers.AugmentedUKFObservation`
+      with its defaults (state ``[q, dq, d]``);
     * ``tuned Q,R x{off}`` / ``/{off}``: tuned Q and R both multiplied / divided by
       ``off_factor`` (same Q/R ratio: mostly a change of the initial transient, since P0
       follows R); ``tuned Q x{off}``, ``tuned R x{off}``: one of them off (the gain is off);

@@ -99,7 +99,8 @@ SEARCH_SPACES: dict[str, tuple[GainRange, ...]] = {
     "ntsmc": (GainRange("beta", 1.0, 300.0), _K),
     "ntsmc-sat": (GainRange("beta", 1.0, 300.0), _K, GainRange("phi", 1e-3, 0.5)),
     "nn-ntsmc": (GainRange("beta", 2.0, 300.0), GainRange("k_s", 50.0, 5e4),
-                 GainRange("k_r", 0.1, 100.0), GainRange("gain", 1e3, 1e8)),
+                 GainRange("k_r", 0.1, 100.0), GainRange("gain", 1e4, 1e8),
+                 GainRange("nn_band", 2e-3, 0.2)),
     "nn-off": (GainRange("beta", 2.0, 300.0), GainRange("k_s", 50.0, 5e4),
                GainRange("k_r", 0.1, 100.0)),
     "pid": (_OMEGA, _ZETA, GainRange("ki_ratio", 0.01, 1.0)),
@@ -291,6 +292,7 @@ def check_policy_setup(config: PolicyTuningConfig) -> None:
 
 def tune_policy(config: PolicyTuningConfig | None = None, *, workers: int = 1,
                 progress: bool = True, out: str | os.PathLike | None = None,
+                backend: str = "local", address: str | None = None,
                 **fields: Any) -> PolicyTuneResult:
     """Tune ``config.policy``'s gains (module docstring) and optionally write a gains file.
 
@@ -299,6 +301,7 @@ def tune_policy(config: PolicyTuningConfig | None = None, *, workers: int = 1,
         workers: processes evaluating each population (the result is identical for any).
         progress: a tqdm bar with the best cost so far.
         out: the gains JSON to write (atomically; the path is checked before any work).
+        backend, address: ``"local"`` processes or ``"ray"`` tasks (:func:`.population_search`).
 
     Raises:
         ValueError: a bad field, robot, scenario, observer or output path, before any work.
@@ -315,7 +318,8 @@ def tune_policy(config: PolicyTuningConfig | None = None, *, workers: int = 1,
         default_cost = cost.evaluate(defaults)
         res = population_search(cost, cost.bounds(), budget=c.budget, n_agents=int(c.n_agents),
                                 method=c.method, seed=c.optimizer_seed, workers=workers,
-                                progress=progress, desc=f"tune-policy {c.policy}")
+                                progress=progress, desc=f"tune-policy {c.policy}",
+                                backend=backend, address=address)
     finally:
         _release_env()
     if res.fun <= default_cost:

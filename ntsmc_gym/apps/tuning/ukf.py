@@ -25,7 +25,7 @@ from ntsmc_gym.optim import OptimizeResult
 
 from .checks import check_seconds, check_seed, check_seeds, resolve_config
 from .cost import COSTS, DIVERGED_COST, UKFTuningCost
-from .parameterization import GROUPINGS, CovarianceParameterization
+from .parameterization import FILTERS, GROUPINGS, CovarianceParameterization
 from .recording import DATA_CUTOFF_HZ, DATA_OMEGA, record_episodes
 from .search import check_budget, check_method, population_search
 
@@ -36,9 +36,11 @@ __all__ = ["TUNED_DIR", "TuneResult", "UKFTuningConfig", "check_ukf_setup", "tun
 TUNED_DIR = PACKAGE_DIR / "tuned"
 
 
-def tuned_path(robot: str = "puma560", scenario: str = "noise") -> Path:
-    """Path of the committed tuned covariances for ``robot`` / ``scenario`` (may not exist)."""
-    return TUNED_DIR / f"{Path(str(robot)).stem}_{scenario}.json"
+def tuned_path(robot: str = "puma560", scenario: str = "noise", filter: str = "ukf") -> Path:
+    """Path of the committed tuned covariances for ``robot`` / ``scenario`` / ``filter``
+    (``<robot>_<scenario>.json``, ``<robot>_<scenario>_augmented.json``; may not exist)."""
+    suffix = "" if filter == "ukf" else f"_{filter}"
+    return TUNED_DIR / f"{Path(str(robot)).stem}_{scenario}{suffix}.json"
 
 
 @dataclass(frozen=True)
@@ -53,6 +55,8 @@ class UKFTuningConfig:
         cost: ``"rmse"`` (needs the simulator's truth) or ``"nis"`` (truth-free).
         episode_seconds: length of each tuning episode, s.
         groups: sharing of the decision variables (``"arm"``, ``"joint"``, ``"one"``).
+        filter: ``"ukf"`` (state ``[q, dq]``) or ``"augmented"`` (``[q, dq, d]``, also tunes
+            the disturbance random walk; :mod:`.parameterization`). Both with fixed Q and R.
         method: ``"mcss"`` or ``"css"``. optimizer_seed: its seed.
         n_agents: population size (``None``: :func:`~.search.default_agents`).
         env_overrides: further ``ArmTrackingConfig`` fields (e.g. ``measure_velocity``).
@@ -65,6 +69,7 @@ class UKFTuningConfig:
     robot: str = "puma560"
     episode_seconds: float = 2.0
     groups: str = "arm"
+    filter: str = "ukf"
     method: str = "mcss"
     optimizer_seed: int = 0
     n_agents: int | None = None
@@ -79,6 +84,8 @@ class UKFTuningConfig:
         object.__setattr__(self, "env_overrides", dict(self.env_overrides))
         if self.cost not in COSTS:
             raise ValueError(f"cost={self.cost!r}: expected one of {list(COSTS)}")
+        if self.filter not in FILTERS:
+            raise ValueError(f"filter={self.filter!r}: expected one of {list(FILTERS)}")
         if self.groups not in GROUPINGS:
             raise ValueError(f"groups={self.groups!r}: expected one of {list(GROUPINGS)}")
         check_method(self.method)
@@ -95,7 +102,8 @@ class TuneResult:
     """Outcome of :func:`tune_ukf`.
 
     Attributes:
-        Q_diag: (2n,) tuned process-noise variances. R_diag: (n,) or (2n,) measurement ones.
+        Q_diag: (2n,) tuned process-noise variances ((3n,) for the augmented filter).
+        R_diag: (n,) or (2n,) measurement ones.
         cost: best cost found. theta: its decision vector, names: the vector's entry names.
         optimizer: the optimizer's result (``nfev``, ``history``). config: what was tuned.
         path: the file written, if any.
@@ -121,7 +129,8 @@ def check_ukf_setup(config: UKFTuningConfig) -> None:
 
 
 def tune_ukf(config: UKFTuningConfig | None = None, *, workers: int = 1, progress: bool = True,
-             out: str | os.PathLike | None = None, **fields: Any) -> TuneResult:
+             out: str | os.PathLike | None = None, backend: str = "local",
+             address: str | None = None, **fields: Any) -> TuneResult:
     """Tune the UKF's Q and R diagonals (module docstring; cost in :mod:`.cost`).
 
     Args:
@@ -129,6 +138,7 @@ def tune_ukf(config: UKFTuningConfig | None = None, *, workers: int = 1, progres
         workers: processes evaluating each population (the result is identical for any).
         progress: a tqdm bar with the best cost so far.
         out: write the tuned covariances to this JSON file, atomically (checked first).
+        backend, address: ``"local"`` processes or ``"ray"`` tasks (:func:`.population_search`).
 
     Raises:
         ValueError: a bad field, robot, scenario or output path, before any simulation.
@@ -141,11 +151,12 @@ def tune_ukf(config: UKFTuningConfig | None = None, *, workers: int = 1, progres
     check_ukf_setup(c)
     episodes = record_episodes(c.seeds, c.robot, c.scenario, c.episode_seconds,
                                **c.env_overrides)
-    param = CovarianceParameterization.for_spec(episodes[0].spec, c.groups)
+    param = CovarianceParameterization.for_spec(episodes[0].spec, c.groups, c.filter)
     fun = UKFTuningCost(episodes, param, c.cost)
     res = population_search(fun, param.bounds(), budget=c.budget, n_agents=int(c.n_agents),
                             method=c.method, seed=c.optimizer_seed, workers=workers,
-                            progress=progress, desc=f"tune-ukf {c.cost}")
+                            progress=progress, desc=f"tune-ukf {c.filter} {c.cost}",
+                            backend=backend, address=address)
     q_diag, r_diag = param.to_diagonals(res.x)
     best = float(min(res.fun, DIVERGED_COST))
     result = TuneResult(q_diag, r_diag, best, res.x, param.names, res, c)
@@ -157,6 +168,7 @@ def tune_ukf(config: UKFTuningConfig | None = None, *, workers: int = 1, progres
             robot=str(c.robot), cost_kind=c.cost, budget=c.budget, nfev=int(res.nfev),
             episode_seconds=c.episode_seconds, optimizer=c.method,
             optimizer_seed=int(c.optimizer_seed), n_agents=int(c.n_agents), groups=c.groups,
+            filter=c.filter,
             decision_vector=dict(zip(param.names, [float(v) for v in res.x], strict=True)),
             data_controller=f"ctc omega={DATA_OMEGA:g} on fd cutoff_hz={DATA_CUTOFF_HZ:g}",
             **({"env_overrides": dict(c.env_overrides)} if c.env_overrides else {}))
