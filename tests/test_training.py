@@ -19,13 +19,15 @@ import pytest
 from ntsmc_gym.apps.errors import UserError
 from ntsmc_gym.apps.training import (
     EVAL_SEED_OFFSET,
+    AgentPredictor,
     EvalHistory,
     EvalResult,
-    NormalizedPredictor,
     ObsStats,
     TrainConfig,
+    agent_path,
     check_inputs,
     evaluate_predictor,
+    load_agent_spec,
     load_model,
     load_obs_stats,
     load_replay_buffer,
@@ -82,12 +84,16 @@ def test_best_model_and_its_stats_reproduce_the_recorded_evaluation(sac_run):
     history = json.loads((out / "evaluations.json").read_text())
     assert history["timesteps"] == [100] and history["seeds"] == cfg.eval_seeds()
     assert history["mean_ep_length"] == [50.0] and math.isfinite(history["mean_rmse"][0])
-    assert history["best"] == {"timesteps": 100, "mean_reward": history["mean_reward"][0]}
+    assert history["best"] == {"timesteps": 100, "mean_reward": history["mean_reward"][0],
+                               "mean_rmse": history["mean_rmse"][0]}
     model = load_model(out / "best_model.zip", "sac", hyperparams=TINY_SAC)
     stats = load_obs_stats(obs_stats_path(out / "best_model.zip"))
+    spec = load_agent_spec(agent_path(out / "best_model.zip"))
+    assert spec == cfg.agent_spec()  # the wrappers are recorded beside the model
     env = make_env("puma560", "full", "adaptive", episode_seconds=SHORT)
     try:
-        result = evaluate_predictor(env, NormalizedPredictor(model, stats), cfg.eval_seeds())
+        result = evaluate_predictor(env, AgentPredictor(model, stats, spec, env),
+                                    cfg.eval_seeds())
     finally:
         env.close()
     assert result.mean_reward == pytest.approx(history["mean_reward"][0], rel=1e-12)
@@ -125,6 +131,8 @@ def test_resume_export_and_commands(sac_run, tmp_path, capsys):
     assert exported["evaluations"]["timesteps"] == [100] and exported["evaluations"]["mean_rmse"]
     assert not ABSOLUTE.search(text)
     assert load_obs_stats(dest / "model_obs_stats.json").obs_dim == obs.shape[0]
+    assert load_agent_spec(dest / "model_agent.json") == load_agent_spec(
+        agent_path(res.model_path))
     with pytest.raises(UserError, match="does not exist"):
         export_cmd.run(p.parse_args([str(tmp_path / "absent"), "--dest", str(dest)]))
 
@@ -132,7 +140,8 @@ def test_resume_export_and_commands(sac_run, tmp_path, capsys):
 def test_replay_buffer_round_trips_without_pickle(sac_run):
     cfg, _ = sac_run
     ckpt = Path(cfg.out) / "checkpoints" / "step_100.zip"
-    env = make_env_fn(cfg.env_kwargs(), cfg.observer, 0)
+    env = make_env_fn(cfg.env_kwargs(), cfg.observer, 0,
+                      agent=load_agent_spec(agent_path(ckpt)))
     from stable_baselines3.common.vec_env import DummyVecEnv
 
     venv = DummyVecEnv([env])
@@ -180,23 +189,21 @@ def test_obs_stats_json_is_exact_and_checked(tmp_path):
         load_obs_stats(tmp_path / "absent.json")
 
 
-def test_load_model_never_unpickles(monkeypatch, tmp_path):
-    """Shipped baselines load (same actions as SB3's own loader) with cloudpickle disabled;
-    a file carrying an unknown pickled object is refused without running it."""
+def test_load_model_never_unpickles(monkeypatch, tmp_path, sac_run):
+    """Models load (same actions as SB3's own loader) with cloudpickle disabled; a file
+    carrying an unknown pickled object is refused without running it."""
     import stable_baselines3.common.save_util as su
 
-    from ntsmc_gym import PACKAGE_DIR
     from ntsmc_gym.apps.training import algo_class
 
-    obs = np.linspace(-1.0, 1.0, 30).astype(np.float32)
-    path = PACKAGE_DIR / "baselines" / "td3" / "model.zip"
-    expected = algo_class("td3").load(str(path), device="cpu").predict(obs, deterministic=True)
+    cfg, _ = sac_run
+    path = Path(cfg.out) / "model.zip"
+    obs = np.linspace(-1.0, 1.0, 60).astype(np.float32)
+    expected = algo_class("sac").load(str(path), device="cpu").predict(obs, deterministic=True)
     monkeypatch.setattr(su.cloudpickle, "loads", lambda *a, **k: pytest.fail("unpickled"))
-    for algo in ("ppo", "sac", "td3"):
-        model = load_model(PACKAGE_DIR / "baselines" / algo / "model.zip", algo)
-        assert model.observation_space.shape == (30,) and model.action_space.shape == (6,)
-    np.testing.assert_array_equal(load_model(path, "td3").predict(obs, deterministic=True)[0],
-                                  expected[0])
+    model = load_model(path, "sac", hyperparams=TINY_SAC)
+    assert model.observation_space.shape == (60,) and model.action_space.shape == (6,)
+    np.testing.assert_array_equal(model.predict(obs, deterministic=True)[0], expected[0])
     evil = tmp_path / "evil.zip"
     with zipfile.ZipFile(path) as src, zipfile.ZipFile(evil, "w") as dst:
         for item in src.infolist():
@@ -208,9 +215,9 @@ def test_load_model_never_unpickles(monkeypatch, tmp_path):
                 data = json.dumps(d).encode()
             dst.writestr(item, data)
     with pytest.raises(ValueError, match="refusing to unpickle"):
-        load_model(evil, "td3")
-    with pytest.raises(ValueError, match="not the td3 MlpPolicy|not the sac MlpPolicy"):
-        load_model(path, "sac")
+        load_model(evil, "sac")
+    with pytest.raises(ValueError, match="not the td3 MlpPolicy"):
+        load_model(path, "td3")
 
 
 @pytest.mark.slow
@@ -237,15 +244,16 @@ def test_controller_under_subproc_vec_env_gets_integration_dt():
 
 
 def test_eval_history_best_and_truncate(tmp_path):
-    def res(r: float) -> EvalResult:
-        return EvalResult((1,), (r,), (0.1,), (50,), (False,))
+    def res(rmse: float) -> EvalResult:
+        return EvalResult((1,), (1.0,), (rmse,), (50,), (False,))
 
     h = EvalHistory([EVAL_SEED_OFFSET])
-    assert h.add(100, res(1.0)) and not h.add(200, res(0.5)) and h.add(300, res(2.0))
+    assert h.add(100, res(0.02)) and not h.add(200, res(0.05)) and h.add(300, res(0.01))
+    assert not h.add(400, res(math.nan))  # a failed evaluation is never the best
     h.write(tmp_path / "e.json")
     back = EvalHistory.read(tmp_path / "e.json")
-    assert back.best == {"timesteps": 300, "mean_reward": 2.0}
-    back.truncate(250)  # resumed from step 250: the best at 300 is gone
+    assert back.best == {"timesteps": 300, "mean_reward": 1.0, "mean_rmse": 0.01}
+    back.truncate(250)  # resumed from step 250: the best at 300 is gone (lowest RMSE wins)
     assert back.columns()["timesteps"] == [100, 200] and back.best["timesteps"] == 100
 
 
@@ -290,15 +298,22 @@ def test_train_checks_output_directory_and_checkpoint(tmp_path, sac_run):
         check_inputs(TrainConfig(algo="ppo", out=str(busy), timesteps=100))
     cfg, _ = sac_run
     ckpt = str(Path(cfg.out) / "checkpoints" / "step_100.zip")
-    with pytest.raises(ValueError, match="not a ppo model"):
+    with pytest.raises(ValueError, match="not a ppo model|trained with algo='sac'"):
         check_inputs(TrainConfig(algo="ppo", out=cfg.out, timesteps=1000, resume=ckpt))
     with pytest.raises(ValueError, match="already has 100 steps"):
         check_inputs(TrainConfig(algo="sac", out=cfg.out, timesteps=100, resume=ckpt))
     copy = tmp_path / "lonely.zip"
-    shutil.copyfile(ckpt, copy)  # no statistics beside it
+    shutil.copyfile(ckpt, copy)  # no agent record, no statistics beside it
+    resume = TrainConfig(algo="sac", out=str(tmp_path / "new"), timesteps=1000,
+                         resume=str(copy))
+    with pytest.raises(ValueError, match="has no agent record"):
+        check_inputs(resume)
+    shutil.copyfile(agent_path(ckpt), agent_path(copy))
     with pytest.raises(FileNotFoundError, match="statistics"):
+        check_inputs(resume)
+    with pytest.raises(ValueError, match="trained with base=None"):  # the wrappers must agree
         check_inputs(TrainConfig(algo="sac", out=str(tmp_path / "new"), timesteps=1000,
-                                 resume=str(copy)))
+                                 resume=str(copy), base="pd"))
 
 
 def test_train_command_rejects_bad_input_before_any_work(tmp_path):

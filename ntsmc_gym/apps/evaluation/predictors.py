@@ -1,14 +1,25 @@
 """Resolve a policy name or checkpoint path into something with SB3's ``predict``.
 
 * controller names (``ntsmc_gym.policies.available_policies()``: pd, ctc, smc, ntsmc,
-  ntsmc-sat, nn-ntsmc) -> ``make_policy(name, env)``;
-* ``ppo``, ``sac``, ``td3`` -> the committed checkpoint ``ntsmc_gym/baselines/<algo>/model.zip``;
+  ntsmc-sat, nn-ntsmc, ...) -> ``make_policy(name, env)``;
+* the shipped agents :data:`RL_BASELINES` (``ppo``, ``sac``, ``td3`` and ``ppo-residual``,
+  ``sac-residual``, ``td3-residual``) -> ``ntsmc_gym/baselines/<name>/model.zip``;
 * a path to an SB3 ``.zip`` -> that model, with the observation statistics stored next to it
   (``X.zip`` -> ``X_obs_stats.json``) applied to every observation before ``model.predict``.
 
-Loading never executes code from the files: the statistics are JSON, and the model is read
-with :func:`ntsmc_gym.apps.training.checkpoints.load_model`, which refuses any pickled entry
-it does not rebuild from plain fields itself.
+A model with an agent record beside it (``X_agent.json``, every model trained by this
+version) runs as :class:`~ntsmc_gym.apps.training.agent.AgentPredictor` on the observed env:
+its tracking observation, action repeat and residual base (with the gains recorded at
+training time) are applied inside the predictor, so ``compare --policies pd,sac-residual``
+just works. A model without one is a legacy raw-observation model (:class:`SB3Predictor`).
+
+Loading never executes code from the files: the statistics and agent records are JSON, the
+model is read with :func:`ntsmc_gym.apps.training.checkpoints.load_model`, which refuses any
+pickled entry it does not rebuild from plain fields itself, and every shipped file is checked
+against ``ntsmc_gym/baselines/MANIFEST.json`` (SHA-256) first. Only an explicit
+``--trust-checkpoint`` (environment variable :data:`TRUST_ENV` = ``1``, inherited by worker
+processes) lets SB3 unpickle what the safe loader refuses, or reads a pickled
+``X_vecnormalize.pkl`` when no JSON statistics exist.
 """
 
 from __future__ import annotations
@@ -25,6 +36,10 @@ from ntsmc_gym import PACKAGE_DIR
 
 __all__ = [
     "BASELINE_DIR",
+    "TRUST_ENV",
+    "set_trust_checkpoints",
+    "trust_checkpoints",
+    "verify_baseline",
     "GAINS_DIR",
     "RL_BASELINES",
     "SB3Predictor",
@@ -39,7 +54,46 @@ __all__ = [
 ]
 
 BASELINE_DIR = PACKAGE_DIR / "baselines"
-RL_BASELINES = ("ppo", "sac", "td3")
+#: the shipped agents (``ntsmc_gym/baselines/<name>``)
+RL_BASELINES = ("ppo", "sac", "td3", "ppo-residual", "sac-residual", "td3-residual")
+#: environment variable set by ``--trust-checkpoint`` (crosses to worker processes)
+TRUST_ENV = "NTSMC_GYM_TRUST_CHECKPOINT"
+
+
+def trust_checkpoints() -> bool:
+    """Whether the user passed ``--trust-checkpoint`` (``TRUST_ENV=1``)."""
+    return os.environ.get(TRUST_ENV, "") == "1"
+
+
+def set_trust_checkpoints(on: bool) -> None:
+    """Set (or clear) :data:`TRUST_ENV` for this process and the workers it starts."""
+    if on:
+        os.environ[TRUST_ENV] = "1"
+    else:
+        os.environ.pop(TRUST_ENV, None)
+
+
+def verify_baseline(name: str, root: str | os.PathLike = BASELINE_DIR) -> Path:
+    """Check every file of the shipped agent ``name`` against the SHA-256 manifest; returns
+    its ``model.zip``. ``ValueError`` names the first missing, unlisted or modified file."""
+    from ntsmc_gym.apps.training.manifest import MANIFEST, _read, check_shipped
+
+    d = Path(root) / name
+    manifest = Path(root) / MANIFEST
+    if not manifest.is_file():
+        raise ValueError(f"shipped agent {name!r}: the manifest {str(manifest)!r} is missing")
+    listed = [k for k in _read(manifest) if k.startswith(name + "/")]
+    for key in listed:
+        if not (Path(root) / key).is_file():
+            raise ValueError(f"shipped agent {name!r}: {key!r} is listed in the manifest "
+                             "but missing")
+    for f in sorted(d.iterdir()) if d.is_dir() else []:
+        if f.is_file() and not f.name.startswith("."):
+            if f"{name}/{f.name}" not in listed:
+                raise ValueError(f"shipped agent {name!r}: {f.name!r} is not in the manifest "
+                                 f"{str(manifest)!r}: refusing an unlisted file")
+            check_shipped(f)
+    return d / "model.zip"
 
 
 def controller_names() -> list[str]:
@@ -53,15 +107,24 @@ def baseline_checkpoint(algo: str) -> Path:
     return BASELINE_DIR / algo / "model.zip"
 
 
-def _stats_candidates(path: Path) -> list[Path]:
+def _stats_candidates(path: Path, trust: bool = False) -> list[Path]:
+    """JSON statistics; with ``trust`` also SB3's pickled VecNormalize files."""
     from ntsmc_gym.apps.training.paths import obs_stats_path
 
-    return [obs_stats_path(path)]
+    out = [obs_stats_path(path)]
+    if trust:
+        stem = path.name[:-4] if path.name.endswith(".zip") else path.name
+        out += [path.with_name(stem + "_vecnormalize.pkl"), path.with_name("vecnormalize.pkl")]
+    return out
 
 
 def detect_algo(path: str | os.PathLike) -> str:
     """``"ppo"``, ``"sac"`` or ``"td3"`` from the checkpoint's own metadata."""
+    from ntsmc_gym.apps.training.agent import agent_path, load_agent_spec
+
     path = Path(path)
+    if agent_path(path).is_file():
+        return load_agent_spec(agent_path(path)).algo
     cfg = path.with_name("train_config.json")
     if cfg.is_file():
         try:
@@ -98,11 +161,22 @@ def check_checkpoint(path: str | os.PathLike) -> tuple[Path, Path, str]:
     if bad is not None or "data" not in names or "policy.pth" not in names:
         raise ValueError(f"checkpoint {str(p)!r} is corrupt or not an SB3 model "
                          f"(entries: {sorted(names)})")
-    stats = next((c for c in _stats_candidates(p) if c.is_file()), None)
+    trust = trust_checkpoints()
+    stats = next((c for c in _stats_candidates(p, trust) if c.is_file()), None)
     if stats is None:
+        hint = "" if trust else (" (a pickled VecNormalize file is read only with "
+                                 "--trust-checkpoint)")
         raise ValueError(f"checkpoint {str(p)!r} has no observation statistics: expected "
-                         f"{' or '.join(repr(str(c)) for c in _stats_candidates(p))}")
+                         f"{' or '.join(repr(str(c)) for c in _stats_candidates(p))}{hint}")
     return p, stats, detect_algo(p)
+
+
+def _load_stats(path: Path) -> Any:
+    from ntsmc_gym.apps.training.obs_stats import load_obs_stats, load_trusted_vecnormalize
+
+    if path.suffix == ".pkl":  # only a candidate with --trust-checkpoint
+        return load_trusted_vecnormalize(path)
+    return load_obs_stats(path)
 
 
 class SB3Predictor:
@@ -117,12 +191,11 @@ class SB3Predictor:
 
     def __init__(self, path: str | os.PathLike, obs_dim: int | None = None) -> None:
         from ntsmc_gym.apps.training.checkpoints import load_model
-        from ntsmc_gym.apps.training.obs_stats import load_obs_stats
 
         self.path, self.stats_path, self.algo = check_checkpoint(path)
-        stats = load_obs_stats(self.stats_path)
+        stats = _load_stats(self.stats_path)
         self._norm = stats if stats.norm_obs else None
-        self.model = load_model(self.path, self.algo)
+        self.model = load_model(self.path, self.algo, trust=trust_checkpoints())
         expected = self.model.observation_space.shape
         if obs_dim is not None and expected != (obs_dim,):
             raise ValueError(f"checkpoint {str(self.path)!r} expects observations of shape "
@@ -148,7 +221,8 @@ def validate_policy_name(name: str) -> str:
         ckpt = baseline_checkpoint(name)
         if not ckpt.is_file():
             raise ValueError(f"no committed {name} baseline at {str(ckpt)!r}: train one with "
-                             f"`ntsmc-gym train --algo {name} ...` (docs/baselines.md)")
+                             f"`ntsmc-gym train ...` (docs/baselines.md)")
+        verify_baseline(name)
         check_checkpoint(ckpt)
         return "sb3"
     if name.endswith(".zip") or os.sep in name or Path(name).exists():
@@ -162,9 +236,16 @@ def validate_policy_name(name: str) -> str:
 GAINS_DIR = PACKAGE_DIR / "gains"
 
 
+#: scenarios that are variants of another one use its tuned gains (``reaching`` is ``full``
+#: started off the reference: it tests how the gains tuned on ``full`` handle the reaching)
+GAINS_SCENARIO = {"reaching": "full"}
+
+
 def gains_path(policy: str, robot: str, scenario: str,
                directory: str | os.PathLike = GAINS_DIR) -> Path:
-    """Where the tuned gains of ``policy`` for ``robot`` × ``scenario`` live (may not exist)."""
+    """Where the tuned gains of ``policy`` for ``robot`` × ``scenario`` live (may not exist;
+    a variant scenario maps to its base through :data:`GAINS_SCENARIO`)."""
+    scenario = GAINS_SCENARIO.get(scenario, scenario)
     return Path(directory) / f"{Path(str(robot)).stem}_{scenario}_{policy}.json"
 
 
@@ -217,7 +298,26 @@ def make_predictor(name: str, env: Any, params: dict[str, Any] | None = None) ->
     if params:
         raise ValueError(f"{name!r} is an RL checkpoint: it takes no gains")
     path = baseline_checkpoint(name) if name in RL_BASELINES else Path(name)
+    from ntsmc_gym.apps.training.agent import agent_path
+
+    if agent_path(path).is_file():
+        return _agent_predictor(path, env)
     return SB3Predictor(path, obs_dim=int(env.observation_space.shape[0]))
+
+
+def _agent_predictor(path: Path, env: Any) -> Any:
+    """An :class:`~ntsmc_gym.apps.training.agent.AgentPredictor` for the model at ``path``."""
+    from ntsmc_gym.apps.training.agent import AgentPredictor, agent_path, load_agent_spec
+    from ntsmc_gym.apps.training.checkpoints import load_model
+
+    model_path, stats_path, _ = check_checkpoint(path)
+    spec = load_agent_spec(agent_path(model_path))
+    stats = _load_stats(stats_path)
+    model = load_model(model_path, spec.algo, trust=trust_checkpoints())
+    if stats.norm_obs and (stats.obs_dim,) != tuple(model.observation_space.shape):
+        raise ValueError(f"statistics {str(stats_path)!r} have shape ({stats.obs_dim},), the "
+                         f"model expects {tuple(model.observation_space.shape)}")
+    return AgentPredictor(model, stats, spec, env)
 
 
 def describe_policy(name: str) -> str:

@@ -5,8 +5,11 @@
 * :mod:`.envs` - the picklable env thunk (``make_env``) and the run's VecEnv;
 * :mod:`.obs_stats` - normalization statistics as JSON (:func:`save_obs_stats`,
   :func:`load_obs_stats`);
+* :mod:`.agent` - :class:`AgentSpec` (the agent's wrappers: tracking observation, residual
+  base, action repeat, reward; JSON beside every model) and :class:`AgentPredictor`;
 * :mod:`.checkpoints` - saving models with their statistics; :func:`load_model` loads an SB3
   ``.zip`` without unpickling;
+* :mod:`.manifest` - the SHA-256 manifest of the shipped checkpoints;
 * :mod:`.evaluation`, :mod:`.callbacks` - periodic evaluation through ``rollout``, best model,
   checkpoints, progress;
 * :mod:`.train` - :func:`train`; :mod:`.export` - :func:`export_baseline`,
@@ -15,6 +18,13 @@
 Importing this package does not import torch or SB3 (only :func:`train` and the loaders do).
 """
 
+from .agent import (
+    AgentPredictor,
+    AgentSpec,
+    agent_path,
+    load_agent_spec,
+    save_agent_spec,
+)
 from .checkpoints import (
     load_model,
     load_replay_buffer,
@@ -35,6 +45,7 @@ from .config import (
 from .envs import EnvThunk, make_env_fn, make_vec_env
 from .evaluation import EvalHistory, EvalResult, NormalizedPredictor, evaluate_predictor
 from .export import (
+    BASELINE_NAMES,
     WHICH,
     PreparedExport,
     baselines_table,
@@ -42,7 +53,8 @@ from .export import (
     prepare_export,
     write_export,
 )
-from .obs_stats import ObsStats, load_obs_stats, save_obs_stats
+from .manifest import check_shipped, update_manifest
+from .obs_stats import ObsStats, load_obs_stats, load_trusted_vecnormalize, save_obs_stats
 from .paths import (
     BEST_MODEL,
     EVALUATIONS,
@@ -53,10 +65,20 @@ from .paths import (
     portable_path,
     replay_buffer_path,
 )
-from .train import TrainResult, check_inputs, train
+from .train import TrainResult, check_inputs, init_policy, train
 
 __all__ = [
     "ALGOS",
+    "BASELINE_NAMES",
+    "AgentPredictor",
+    "AgentSpec",
+    "agent_path",
+    "check_shipped",
+    "init_policy",
+    "load_agent_spec",
+    "load_trusted_vecnormalize",
+    "save_agent_spec",
+    "update_manifest",
     "BEST_MODEL",
     "EVALUATIONS",
     "EVAL_SEED_OFFSET",

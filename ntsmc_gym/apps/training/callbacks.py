@@ -14,7 +14,7 @@ from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 
 from .checkpoints import save_model
 from .config import TrainConfig
-from .evaluation import EvalHistory, NormalizedPredictor, evaluate_predictor
+from .evaluation import EvalHistory, evaluate_predictor
 from .obs_stats import ObsStats
 from .paths import BEST_MODEL, EVALUATIONS, checkpoint_path
 
@@ -43,15 +43,19 @@ class _Periodic(BaseCallback):
 
 class PeriodicEvaluation(_Periodic):
     """Every ``cfg.eval_freq`` steps: roll the current model out on the evaluation seeds
-    (:func:`~.evaluation.evaluate_predictor`, a ``make_env`` env, the current observation
-    statistics), append to ``out/evaluations.json``, and save ``out/best_model.zip`` (+ its
-    statistics) on a new best mean reward. Also logs ``eval/*`` to TensorBoard."""
+    (:func:`~.evaluation.evaluate_predictor`, a ``make_env`` env, the agent run by
+    :class:`~.agent.AgentPredictor` with the current observation statistics, exactly as
+    ``evaluate`` will run it), append to ``out/evaluations.json``, and save
+    ``out/best_model.zip`` (+ its statistics and agent record) on a new best (lowest mean
+    tracking RMSE). Also logs ``eval/*`` to TensorBoard."""
 
-    def __init__(self, cfg: TrainConfig, out: Path, history: EvalHistory) -> None:
+    def __init__(self, cfg: TrainConfig, out: Path, history: EvalHistory,
+                 agent: Any = None) -> None:
         super().__init__(cfg.eval_freq)
         self.cfg = cfg
         self.out = out
         self.history = history
+        self.agent = agent
         self._env: Any = None
 
     def _on_training_start(self) -> None:
@@ -62,13 +66,17 @@ class PeriodicEvaluation(_Periodic):
                                  **self.cfg.env_overrides())
 
     def _fire(self) -> None:
+        from .agent import AgentPredictor
+        from .evaluation import NormalizedPredictor
+
         vn = self.model.get_vec_normalize_env()
         stats = ObsStats.from_vecnormalize(vn) if vn is not None else None
-        result = evaluate_predictor(self._env, NormalizedPredictor(self.model, stats),
-                                    self.history.seeds)
+        predictor = NormalizedPredictor(self.model, stats) if self.agent is None else \
+            AgentPredictor(self.model, stats, self.agent, self._env)
+        result = evaluate_predictor(self._env, predictor, self.history.seeds)
         new_best = self.history.add(self.num_timesteps, result)
         if new_best:
-            save_model(self.model, self.out / BEST_MODEL)
+            save_model(self.model, self.out / BEST_MODEL, agent=self.agent)
         self.history.write(self.out / EVALUATIONS)
         for key in ("mean_reward", "mean_rmse", "mean_ep_length"):
             self.logger.record(f"eval/{key}", getattr(result, key))
@@ -88,13 +96,14 @@ class Checkpoints(_Periodic):
     """Every ``every`` steps: ``out/checkpoints/step_<N>.zip`` with statistics and, for
     off-policy algorithms, the replay buffer (``.npz``)."""
 
-    def __init__(self, every: int, out: Path) -> None:
+    def __init__(self, every: int, out: Path, agent: Any = None) -> None:
         super().__init__(every)
         self.out = out
+        self.agent = agent
 
     def _fire(self) -> None:
         save_model(self.model, checkpoint_path(self.out, self.num_timesteps),
-                   replay_buffer=True)
+                   replay_buffer=True, agent=self.agent)
 
 
 class ProgressBar(BaseCallback):
@@ -128,14 +137,14 @@ class ProgressBar(BaseCallback):
         self.close()
 
 
-def make_callbacks(cfg: TrainConfig, out: Path,
-                   history: EvalHistory) -> tuple[CallbackList, list[Any]]:
+def make_callbacks(cfg: TrainConfig, out: Path, history: EvalHistory,
+                   agent: Any = None) -> tuple[CallbackList, list[Any]]:
     """The run's callbacks, and those that hold resources (``close()`` them on any exit)."""
     cbs: list[BaseCallback] = []
     if cfg.eval_freq > 0:
-        cbs.append(PeriodicEvaluation(cfg, out, history))
+        cbs.append(PeriodicEvaluation(cfg, out, history, agent))
     if cfg.checkpoint_freq > 0:
-        cbs.append(Checkpoints(cfg.checkpoint_freq, out))
+        cbs.append(Checkpoints(cfg.checkpoint_freq, out, agent))
     if cfg.progress:
         cbs.append(ProgressBar(cfg.timesteps, f"train {cfg.algo}"))
     closable = [c for c in cbs if hasattr(c, "close")]

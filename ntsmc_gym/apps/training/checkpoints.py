@@ -9,7 +9,10 @@ replacement for every pickled entry (``custom_objects``), rebuilt from the plain
 beside it or from this package's own defaults; a pickled entry it does not know is refused.
 
 Replay buffers are stored as ``.npz`` of plain arrays (read with ``allow_pickle=False``), not
-SB3's pickle; normalization statistics as JSON (:mod:`.obs_stats`).
+SB3's pickle; normalization statistics and the agent's wrappers as JSON (:mod:`.obs_stats`,
+:mod:`.agent`). A shipped file is checked against the SHA-256 manifest (:mod:`.manifest`)
+before it is read. Only ``trust=True`` (the CLI's ``--trust-checkpoint``) lets SB3 unpickle
+entries this loader does not rebuild, for a file the user vouches for.
 """
 
 from __future__ import annotations
@@ -27,6 +30,7 @@ import numpy as np
 from ntsmc_gym.atomic import atomic_path
 
 from .config import ALGOS, HYPERPARAMS, algo_class
+from .manifest import check_shipped
 from .obs_stats import ObsStats, save_obs_stats
 from .paths import obs_stats_path, replay_buffer_path
 
@@ -73,17 +77,23 @@ def load_replay_buffer(model: Any, path: str | os.PathLike) -> None:
         buffer.full = bool(data["full"])
 
 
-def save_model(model: Any, path: str | os.PathLike, *, replay_buffer: bool = False) -> Path:
+def save_model(model: Any, path: str | os.PathLike, *, replay_buffer: bool = False,
+               agent: Any = None) -> Path:
     """Save ``model`` to ``path`` (``.zip``) with its normalization statistics beside it
-    (``X_obs_stats.json``),
+    (``X_obs_stats.json``), its agent record if given (an :class:`~.agent.AgentSpec`,
+    ``X_agent.json``)
     and, if asked and the model has one, its replay buffer. Each file is written atomically,
     the model last, so a model file is never beside statistics of another model for longer
     than two renames."""
+    from .agent import agent_path, save_agent_spec
+
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     vn = model.get_vec_normalize_env()
     if vn is not None:
         save_obs_stats(vn, obs_stats_path(path))
+    if agent is not None:
+        save_agent_spec(agent, agent_path(path), int(model.action_space.shape[0]))
     if replay_buffer and getattr(model, "replay_buffer", None) is not None:
         save_replay_buffer(model.replay_buffer, replay_buffer_path(path))
     with atomic_path(path) as tmp:
@@ -205,7 +215,8 @@ def _safe_objects(data: Mapping[str, Any], algo: str, path: str,
 
 
 def load_model(path: str | os.PathLike, algo: str, *, env: Any = None,
-               hyperparams: Mapping[str, Any] | None = None, **kwargs: Any) -> Any:
+               hyperparams: Mapping[str, Any] | None = None, trust: bool = False,
+               **kwargs: Any) -> Any:
     """``algo_class(algo).load(path, env, device="cpu", **kwargs)`` without unpickling.
 
     Args:
@@ -214,14 +225,24 @@ def load_model(path: str | os.PathLike, algo: str, *, env: Any = None,
         env: the (Vec)Env to continue training on; ``None`` for prediction only.
         hyperparams: the run's hyper-parameters, for the one entry SB3 stores without its
             value (``train_freq``); :data:`HYPERPARAMS` otherwise.
+        trust: if a pickled entry is not understood, let SB3 unpickle it (runs code from
+            the file: only for a file the user trusts).
 
     Raises:
-        ValueError: not an SB3 model of ``algo``, or a pickled entry that is not understood.
+        ValueError: not an SB3 model of ``algo``, a pickled entry that is not understood
+            (without ``trust``), or a shipped file that does not match its manifest.
     """
     if algo not in ALGOS:
         raise ValueError(f"unknown algo {algo!r}: expected one of {list(ALGOS)}")
+    check_shipped(path)
     data = read_model_data(path)
-    objects = _safe_objects(data, algo, str(path), hyperparams or {})
+    try:
+        objects = _safe_objects(data, algo, str(path), hyperparams or {})
+    except ValueError as exc:
+        if not trust:
+            raise ValueError(f"{exc} (only if you trust this file: --trust-checkpoint lets "
+                             "SB3 unpickle it, which runs code it carries)") from None
+        objects = {k: None for k in _RESET_TO_NONE if k in data}
     try:
         return algo_class(algo).load(str(path), env=env, device="cpu", custom_objects=objects,
                                      **kwargs)

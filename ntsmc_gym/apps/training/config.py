@@ -1,8 +1,8 @@
 """What a training run is: :class:`TrainConfig`, the algorithms and their hyper-parameters.
 
-Hyper-parameters (:data:`HYPERPARAMS`) follow the rl-baselines3-zoo settings for PyBullet
-locomotion/manipulation tasks, scaled to a budget of 1e5-2e5 steps; docs/baselines.md gives
-their reasons.
+Hyper-parameters (:data:`HYPERPARAMS`) follow the rl-baselines3-zoo settings (Raffin, "RL
+Baselines3 Zoo", 2020) for PyBullet continuous-control tasks, adapted to this task and to a
+budget of minutes on two shared cores; docs/baselines.md gives their reasons.
 """
 
 from __future__ import annotations
@@ -35,32 +35,41 @@ EVAL_SEED_OFFSET = 10_000
 
 #: Algorithm -> keyword arguments of the SB3 constructor (besides ``policy_kwargs``, see
 #: :func:`policy_kwargs`). ``"action_noise_std"`` (TD3) becomes a NormalActionNoise.
+#: Steps are *agent* steps (one per ``action_repeat`` control steps). Starting points are the
+#: rl-baselines3-zoo settings for the PyBullet continuous-control tasks, adapted to this task
+#: and budget (docs/baselines.md gives every change and its reason).
 HYPERPARAMS: dict[str, dict[str, Any]] = {
     "ppo": dict(
-        learning_rate=3e-4, n_steps=1024, batch_size=128, n_epochs=10, gamma=0.99,
+        learning_rate=3e-4, n_steps=512, batch_size=128, n_epochs=10, gamma=0.99,
         gae_lambda=0.95, clip_range=0.2, ent_coef=0.0, vf_coef=0.5, max_grad_norm=0.5,
-        use_sde=True, sde_sample_freq=4,
+        use_sde=False,
     ),
     "sac": dict(
-        learning_rate=7.3e-4, buffer_size=100_000, batch_size=256, gamma=0.98, tau=0.02,
-        train_freq=8, gradient_steps=8, learning_starts=5_000, ent_coef="auto",
-        use_sde=True,
+        learning_rate=7.3e-4, buffer_size=200_000, batch_size=256, gamma=0.98, tau=0.02,
+        train_freq=8, gradient_steps=8, learning_starts=1_000, ent_coef="auto",
+        use_sde=False,
     ),
     "td3": dict(
-        learning_rate=1e-3, buffer_size=100_000, batch_size=256, gamma=0.98, tau=0.005,
-        train_freq=8, gradient_steps=8, learning_starts=5_000, action_noise_std=0.1,
+        learning_rate=1e-3, buffer_size=200_000, batch_size=256, gamma=0.98, tau=0.005,
+        train_freq=8, gradient_steps=8, learning_starts=1_000, action_noise_std=0.1,
     ),
 }
 
+#: Initial log standard deviation of the stochastic policies (PPO's ``log_std_init``; the
+#: bias of SAC's log-std layer): std = e^-2 = 0.135 of the action range.
+LOG_STD_INIT = -2.0
+
 
 def policy_kwargs(algo: str) -> dict[str, Any]:
-    """Default network of ``algo`` (imports torch)."""
+    """Default network of ``algo`` (imports torch): two hidden layers of 64 ReLU units for
+    the actor and the critic (tracking features are low-dimensional and smooth; small nets
+    keep SAC/TD3 gradient steps cheap on one thread)."""
     import torch.nn as nn
 
     if algo == "ppo":
-        return dict(log_std_init=-2.0, ortho_init=False, activation_fn=nn.ReLU,
-                    net_arch=dict(pi=[256, 256], vf=[256, 256]))
-    return dict(net_arch=[400, 300])
+        return dict(log_std_init=LOG_STD_INIT, ortho_init=False, activation_fn=nn.ReLU,
+                    net_arch=dict(pi=[64, 64], vf=[64, 64]))
+    return dict(net_arch=[64, 64], activation_fn=nn.ReLU)
 
 
 def algo_class(algo: str) -> type:
@@ -95,10 +104,23 @@ class TrainConfig:
         eval_freq: environment steps between evaluations (0: none); the best model is kept.
         eval_episodes: episodes per evaluation (seeds ``EVAL_SEED_OFFSET + i``).
         checkpoint_freq: environment steps between checkpoints (0: none).
-        reward_error_scale (rad), reward_effort_weight: the env's reward knobs.
+        reward_error_scale (rad), reward_effort_weight: the env's own reward knobs (its
+            reward is what evaluations report; the learner is trained on ``reward``).
         hyperparams: overrides of :data:`HYPERPARAMS` for this algorithm (JSON values).
         progress: show a progress bar on stderr.
         torch_threads: torch intra-op threads (1 on a shared 2-core machine).
+        base: residual base controller (``make_policy`` name, e.g. ``"pd"``), or ``None``
+            for a pure-torque agent.
+        base_gains: the base's gains: ``"tuned"`` (the shipped file if any), ``"default"`` or
+            a directory (as ``evaluate --gains``); resolved once, recorded in the agent file.
+        alpha: residual authority, fraction of τ_max (0.1).
+        action_repeat: control steps per agent decision (4: 125 Hz).
+        tracking: :class:`~ntsmc_gym.wrappers.TrackingConfig` overrides.
+        reward: :class:`~ntsmc_gym.wrappers.TrackingReward` overrides (``gamma`` comes from
+            the hyper-parameters).
+
+    ``timesteps``, ``eval_freq`` and ``checkpoint_freq`` count agent steps; each is
+    ``action_repeat`` control steps of the env.
     """
 
     algo: str
@@ -119,6 +141,36 @@ class TrainConfig:
     hyperparams: dict[str, Any] = field(default_factory=dict)
     progress: bool = True
     torch_threads: int = 1
+    base: str | None = None
+    base_gains: str = "tuned"
+    alpha: float = 0.1
+    action_repeat: int = 4
+    tracking: dict[str, Any] = field(default_factory=dict)
+    reward: dict[str, Any] = field(default_factory=dict)
+
+    def agent_spec(self, resolve: bool = True) -> Any:
+        """The :class:`~.agent.AgentSpec` of this run (``ValueError`` on bad options); with
+        ``resolve`` the base's gains are looked up (``resolve_gains``) and frozen into it."""
+        from .agent import AgentSpec
+
+        if "gamma" in self.reward:
+            raise ValueError("reward options take no gamma: it is the algorithm's "
+                             "hyper-parameter (--hyperparam gamma=...)")
+        params: dict[str, Any] = {}
+        source = "default"
+        if self.base is not None and resolve:
+            from ntsmc_gym.apps.evaluation.predictors import controller_names, resolve_gains
+
+            if self.base not in controller_names():
+                raise ValueError(f"unknown residual base {self.base!r}: expected one of "
+                                 f"{controller_names()}")
+            params, source = resolve_gains(self.base, self.robot, self.scenario,
+                                           self.base_gains)
+        reward = {**self.reward, "gamma": float(self.hyperparams_full().get("gamma", 0.99))}
+        return AgentSpec(algo=self.algo, tracking=dict(self.tracking),
+                         action_repeat=self.action_repeat, base=self.base,
+                         base_params=params, gains_source=source, alpha=self.alpha,
+                         reward=reward)
 
     def validate(self) -> None:
         """Check names and numbers (no env is built); ``ValueError`` naming the bad field."""
@@ -151,6 +203,7 @@ class TrainConfig:
             json.dumps(self.hyperparams, allow_nan=False)
         except (TypeError, ValueError) as exc:
             raise ValueError(f"hyperparams must be plain JSON values ({exc})") from None
+        self.agent_spec(resolve=False)
 
     def env_overrides(self) -> dict[str, Any]:
         """Environment options besides robot and scenario (``make_env`` keywords)."""
@@ -204,6 +257,20 @@ def train_command_line(cfg: TrainConfig) -> str:
     for name, flag in optional:
         if getattr(cfg, name) != getattr(default, name):
             parts += [flag, str(getattr(cfg, name))]
+    if cfg.base is not None:
+        parts += ["--base", cfg.base]
+        if cfg.base_gains != default.base_gains:
+            parts += ["--base-gains", str(portable_path(cfg.base_gains)
+                                           if cfg.base_gains not in ("tuned", "default")
+                                           else cfg.base_gains)]
+        if cfg.alpha != default.alpha:
+            parts += ["--alpha", str(cfg.alpha)]
+    if cfg.action_repeat != default.action_repeat:
+        parts += ["--action-repeat", str(cfg.action_repeat)]
+    for key, value in sorted(cfg.tracking.items()):
+        parts += ["--tracking", f"{key}={json.dumps(value)}"]
+    for key, value in sorted(cfg.reward.items()):
+        parts += ["--reward", f"{key}={json.dumps(value)}"]
     for key, value in sorted(cfg.hyperparams.items()):
         parts += ["--hyperparam", f"{key}={json.dumps(value, separators=(',', ':'))}"]
     if d["resume"] is not None:

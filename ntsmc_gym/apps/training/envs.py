@@ -20,8 +20,9 @@ __all__ = ["EnvThunk", "close_vec_env", "make_env_fn", "make_vec_env"]
 
 @dataclass(frozen=True)
 class EnvThunk:
-    """``make_env(robot, scenario, observer, **overrides)``, Monitor-wrapped, seeded; picklable
-    (it crosses to SubprocVecEnv workers)."""
+    """``make_env(robot, scenario, observer, **overrides)``, wrapped by the agent's training
+    stack (``agent``: :class:`~.agent.AgentSpec` JSON text, or ``None``), Monitor-wrapped,
+    seeded; picklable (it crosses to SubprocVecEnv workers)."""
 
     robot: str
     scenario: str
@@ -30,6 +31,7 @@ class EnvThunk:
     seed: int
     monitor: bool = True
     ignore_sigint: bool = False
+    agent: str | None = None
 
     def __call__(self) -> gym.Env:
         from ntsmc_gym.rollout import make_env
@@ -37,6 +39,16 @@ class EnvThunk:
         if self.ignore_sigint:  # runs in the worker process
             signal.signal(signal.SIGINT, signal.SIG_IGN)
         env = make_env(self.robot, self.scenario, self.observer, **dict(self.overrides))
+        if self.agent is not None:
+            import json
+
+            from .agent import AgentSpec
+
+            try:
+                env = AgentSpec.from_json(json.loads(self.agent)).wrap_env(env)
+            except BaseException:
+                env.close()
+                raise
         if self.monitor:
             from stable_baselines3.common.monitor import Monitor
 
@@ -47,23 +59,29 @@ class EnvThunk:
 
 
 def make_env_fn(env_kwargs: dict[str, Any], observer: str, seed: int, monitor: bool = True,
-                ignore_sigint: bool = False) -> EnvThunk:
+                ignore_sigint: bool = False, agent: Any = None) -> EnvThunk:
     """A thunk for ``gym.make`` keywords ``env_kwargs`` (``robot``, ``scenario`` and any
-    :class:`~ntsmc_gym.envs.ArmTrackingConfig` field) wrapped by ``observer``."""
+    :class:`~ntsmc_gym.envs.ArmTrackingConfig` field) wrapped by ``observer`` and, if
+    ``agent`` (an :class:`~.agent.AgentSpec`) is given, by its training stack."""
+    import json
+
     kw = dict(env_kwargs)
     robot = kw.pop("robot", "puma560")
     scenario = kw.pop("scenario", "nominal")
+    text = None if agent is None else json.dumps(agent.to_json(), sort_keys=True)
     return EnvThunk(robot, scenario, observer, tuple(sorted(kw.items())), int(seed), monitor,
-                    ignore_sigint)
+                    ignore_sigint, text)
 
 
-def make_vec_env(cfg: TrainConfig) -> Any:
-    """``cfg.n_envs`` training envs seeded ``cfg.seed + i``: a SubprocVecEnv (spawn) when
-    more than one, else a DummyVecEnv (no normalization yet)."""
+def make_vec_env(cfg: TrainConfig, agent: Any = None) -> Any:
+    """``cfg.n_envs`` training envs seeded ``cfg.seed + i`` (wrapped by ``agent``'s stack if
+    given): a SubprocVecEnv (spawn) when more than one, else a DummyVecEnv (no normalization
+    yet)."""
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
     sub = cfg.n_envs > 1
-    fns = [make_env_fn(cfg.env_kwargs(), cfg.observer, cfg.seed + i, ignore_sigint=sub)
+    fns = [make_env_fn(cfg.env_kwargs(), cfg.observer, cfg.seed + i, ignore_sigint=sub,
+                       agent=agent)
            for i in range(cfg.n_envs)]
     return SubprocVecEnv(fns, start_method="spawn") if sub else DummyVecEnv(fns)
 

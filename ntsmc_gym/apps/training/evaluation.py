@@ -12,7 +12,11 @@ The history is JSON (``evaluations.json``), one entry per evaluation::
     {"format": "ntsmc-gym/train-evaluations", "seeds": [10000, ...],
      "timesteps": [...], "mean_reward": [...], "std_reward": [...],
      "mean_rmse": [...] (rad), "mean_ep_length": [...] (steps), "terminated": [...],
-     "best": {"timesteps": N, "mean_reward": R} | null}
+     "best": {"timesteps": N, "mean_reward": R, "mean_rmse": E} | null}
+
+The best evaluation is the one with the lowest mean tracking RMSE (the figure ``compare``
+ranks by; an early termination holds the error to the planned end, so it counts); the env's
+reward is recorded beside it.
 """
 
 from __future__ import annotations
@@ -101,7 +105,7 @@ def evaluate_predictor(env: Any, predictor: Any, seeds: Sequence[int]) -> EvalRe
 
 @dataclass
 class EvalHistory:
-    """The evaluations of a run, oldest first, and the best one (highest mean reward)."""
+    """The evaluations of a run, oldest first, and the best one (lowest mean RMSE)."""
 
     seeds: list[int]
     rows: list[dict[str, float]] = field(default_factory=list)
@@ -114,10 +118,22 @@ class EvalHistory:
                "mean_ep_length": result.mean_ep_length,
                "terminated": int(sum(result.terminated))}
         self.rows.append(row)
-        if self.best is None or row["mean_reward"] > self.best["mean_reward"]:
-            self.best = {"timesteps": row["timesteps"], "mean_reward": row["mean_reward"]}
+        if self._better(row):
+            self.best = self._best_of(row)
             return True
         return False
+
+    @staticmethod
+    def _best_of(row: dict[str, float]) -> dict[str, float]:
+        return {"timesteps": row["timesteps"], "mean_reward": row["mean_reward"],
+                "mean_rmse": row["mean_rmse"]}
+
+    def _better(self, row: dict[str, float]) -> bool:
+        rmse = row["mean_rmse"]
+        if rmse is None or not math.isfinite(rmse):
+            return False
+        best = None if self.best is None else self.best.get("mean_rmse")
+        return best is None or not math.isfinite(best) or rmse < best
 
     def truncate(self, timesteps: int) -> None:
         """Forget evaluations after ``timesteps`` (resuming from an earlier checkpoint); the
@@ -126,8 +142,8 @@ class EvalHistory:
         if self.best is not None and self.best["timesteps"] > timesteps:
             self.best = None
             for r in self.rows:
-                if self.best is None or r["mean_reward"] > self.best["mean_reward"]:
-                    self.best = {"timesteps": r["timesteps"], "mean_reward": r["mean_reward"]}
+                if self._better(r):
+                    self.best = self._best_of(r)
 
     def columns(self) -> dict[str, list[float]]:
         return {c: [r[c] for r in self.rows] for c in _COLUMNS}
@@ -151,5 +167,6 @@ class EvalHistory:
         except (OSError, ValueError, KeyError, TypeError, IndexError, AttributeError) as exc:
             raise ValueError(f"evaluation history {str(path)!r} is unreadable ({exc})") from None
         for r in rows:
-            r["mean_reward"] = math.nan if r["mean_reward"] is None else r["mean_reward"]
+            for key in ("mean_reward", "mean_rmse"):
+                r[key] = math.nan if r[key] is None else r[key]
         return cls(seeds=list(data.get("seeds", [])), rows=rows, best=data.get("best"))

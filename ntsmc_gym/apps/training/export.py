@@ -2,15 +2,18 @@
 the committed baselines.
 
 ``export_baseline(run, dest)`` writes ``dest/model.zip`` (slimmed for inference: the
-optimizers' moment estimates are dropped, the policy is unchanged), ``model_obs_stats.json``
-and ``train_config.json`` (the
+optimizers' moment estimates are dropped, the policy is unchanged), ``model_obs_stats.json``,
+``model_agent.json`` (the agent's wrappers, :mod:`.agent`) and ``train_config.json`` (the
 run's record with portable paths and its evaluation history). The files are staged first
-and moved into ``dest`` at the end, the model last.
+and moved into ``dest`` at the end, the model last. When ``dest`` is a directory of the
+package's baselines (or its parent holds a ``MANIFEST.json``), the SHA-256 of the new files
+is recorded in that manifest (:mod:`.manifest`).
 """
 
 from __future__ import annotations
 
 import json
+import math
 import os
 import shutil
 import tempfile
@@ -23,14 +26,19 @@ import numpy as np
 from ntsmc_gym import PACKAGE_DIR
 from ntsmc_gym.apps.outputs import atomic_write_json, check_output_path
 
+from .agent import agent_path, load_agent_spec, save_agent_spec
 from .checkpoints import load_model
 from .config import ALGOS, TrainConfig, train_command_line
 from .evaluation import EvalHistory
+from .manifest import MANIFEST, PACKAGE_BASELINES, update_manifest
 from .obs_stats import load_obs_stats, save_obs_stats
 from .paths import EVALUATIONS, FINAL_MODEL, TRAIN_CONFIG, obs_stats_path
 
-__all__ = ["WHICH", "PreparedExport", "baselines_table", "export_baseline", "prepare_export",
-           "write_export"]
+__all__ = ["BASELINE_NAMES", "WHICH", "PreparedExport", "baselines_table", "export_baseline",
+           "prepare_export", "write_export"]
+
+#: the shipped agents, in table order
+BASELINE_NAMES = ("ppo", "sac", "td3", "ppo-residual", "sac-residual", "td3-residual")
 
 WHICH = ("best_model", "model")
 
@@ -65,6 +73,8 @@ def prepare_export(run_dir: str | os.PathLike, dest: str | os.PathLike,
         raise ValueError(f"{str(src)!r} does not exist (a run without evaluations has no "
                          "best_model: export --which model)")
     load_obs_stats(obs_stats_path(src))
+    if agent_path(src).is_file():
+        load_agent_spec(agent_path(src))
     try:
         record = json.loads((run / TRAIN_CONFIG).read_text(encoding="utf-8"))
         algo = record["config"]["algo"]
@@ -125,6 +135,9 @@ def write_export(prep: PreparedExport) -> Path:
     try:
         model.save(str(staging / FINAL_MODEL))
         save_obs_stats(load_obs_stats(obs_stats_path(src)), obs_stats_path(staging / FINAL_MODEL))
+        if agent_path(src).is_file():
+            save_agent_spec(load_agent_spec(agent_path(src)), agent_path(staging / FINAL_MODEL),
+                            int(model.action_space.shape[0]))
         atomic_write_json(staging / TRAIN_CONFIG, out)
         for name in sorted(p.name for p in staging.iterdir()):
             if name != FINAL_MODEL:
@@ -132,6 +145,9 @@ def write_export(prep: PreparedExport) -> Path:
         os.replace(staging / FINAL_MODEL, target)
     finally:
         shutil.rmtree(staging, ignore_errors=True)
+    parent = dest.resolve().parent
+    if parent == PACKAGE_BASELINES.resolve() or (parent / MANIFEST).is_file():
+        update_manifest(dest.resolve())
     return target
 
 
@@ -145,27 +161,28 @@ def export_baseline(run_dir: str | os.PathLike, dest: str | os.PathLike,
 def baselines_table(root: str | os.PathLike | None = None) -> str:
     """Markdown table of the committed baselines, read from their ``train_config.json``."""
     root = Path(root) if root is not None else PACKAGE_DIR / "baselines"
-    lines = ["| algo | steps | wall time (s) | steps/s | n_envs | best eval at step | "
-             "best eval mean reward | best eval mean episode length (steps) | "
+    lines = ["| agent | algo | base | agent steps | control steps | wall time (s) | "
+             "agent steps/s | env steps/s | n_envs | best eval at step | "
              "best eval RMSE (rad) | model.zip (kB) |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
-    for algo in ALGOS:
-        f = root / algo / TRAIN_CONFIG
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for name in BASELINE_NAMES:
+        f = root / name / TRAIN_CONFIG
         if not f.is_file():
             continue
         r = json.loads(f.read_text(encoding="utf-8"))
         ev = r.get("evaluations") or {}
-        rewards = ev.get("mean_reward") or []
-        at, rew, length, rmse = "-", "-", "-", "-"
-        if rewards:
-            i = int(np.nanargmax(np.asarray(rewards, dtype=float)))
-            at, rew = ev["timesteps"][i], f"{rewards[i]:.1f}"
-            length = f"{ev['mean_ep_length'][i]:.0f}"
-            if ev.get("mean_rmse"):
-                rmse = f"{ev['mean_rmse'][i]:.3g}"
-        size = (root / algo / FINAL_MODEL).stat().st_size / 1024
+        rmses = [math.inf if v is None else v for v in (ev.get("mean_rmse") or [])]
+        at, rmse = "-", "-"
+        if rmses and any(math.isfinite(v) for v in rmses):
+            i = int(np.argmin(np.asarray(rmses, dtype=float)))
+            at, rmse = ev["timesteps"][i], f"{rmses[i]:.3g}"
+        size = (root / name / FINAL_MODEL).stat().st_size / 1024
         wall = float(r["wall_time_s"])
-        lines.append(f"| {algo} | {r['timesteps']} | {wall:.0f} | {r['timesteps'] / wall:.0f} | "
-                     f"{r['config']['n_envs']} | {at} | {rew} | {length} | {rmse} | "
-                     f"{size:.0f} |")
+        agent = r.get("agent") or {}
+        repeat = int(agent.get("action_repeat", 1))
+        base = (agent.get("residual") or {}).get("base", "-")
+        steps = int(r["timesteps"])
+        lines.append(f"| {name} | {r['config']['algo']} | {base} | {steps} | {steps * repeat} | "
+                     f"{wall:.0f} | {steps / wall:.0f} | {steps * repeat / wall:.0f} | "
+                     f"{r['config']['n_envs']} | {at} | {rmse} | {size:.0f} |")
     return "\n".join(lines)

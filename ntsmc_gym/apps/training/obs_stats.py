@@ -27,7 +27,8 @@ import numpy as np
 
 from ntsmc_gym.apps.outputs import atomic_write_text
 
-__all__ = ["FORMAT", "ObsStats", "load_obs_stats", "save_obs_stats"]
+__all__ = ["FORMAT", "ObsStats", "load_obs_stats", "load_trusted_vecnormalize",
+           "save_obs_stats"]
 
 FORMAT = "ntsmc-gym/obs-stats"
 VERSION = 1
@@ -96,10 +97,17 @@ class ObsStats:
 
     @classmethod
     def from_vecnormalize(cls, vn: Any) -> ObsStats:
-        """A snapshot (copies) of a ``VecNormalize``'s statistics."""
-        rms, ret = vn.obs_rms, vn.ret_rms
-        return cls(norm_obs=bool(vn.norm_obs), mean=np.array(rms.mean), var=np.array(rms.var),
-                   count=float(rms.count), clip_obs=float(vn.clip_obs),
+        """A snapshot (copies) of a ``VecNormalize``'s statistics (without observation
+        normalization: mean 0, variance 1, count 0, of the observation's shape)."""
+        ret = vn.ret_rms
+        if vn.norm_obs:
+            rms = vn.obs_rms
+            mean, var, count = np.array(rms.mean), np.array(rms.var), float(rms.count)
+        else:
+            d = int(np.prod(vn.observation_space.shape))
+            mean, var, count = np.zeros(d), np.ones(d), 0.0
+        return cls(norm_obs=bool(vn.norm_obs), mean=mean, var=var, count=count,
+                   clip_obs=float(vn.clip_obs),
                    epsilon=float(vn.epsilon), norm_reward=bool(vn.norm_reward),
                    clip_reward=float(vn.clip_reward), gamma=float(vn.gamma),
                    ret_mean=float(np.asarray(ret.mean).reshape(-1)[0]),
@@ -116,9 +124,10 @@ class ObsStats:
         vn = VecNormalize(venv, training=training, norm_obs=self.norm_obs,
                           norm_reward=self.norm_reward, clip_obs=self.clip_obs,
                           clip_reward=self.clip_reward, gamma=self.gamma, epsilon=self.epsilon)
-        vn.obs_rms.mean = self.mean.copy()
-        vn.obs_rms.var = self.var.copy()
-        vn.obs_rms.count = float(self.count)
+        if self.norm_obs:
+            vn.obs_rms.mean = self.mean.copy()
+            vn.obs_rms.var = self.var.copy()
+            vn.obs_rms.count = float(self.count)
         vn.ret_rms.mean = np.full_like(np.asarray(vn.ret_rms.mean, dtype=np.float64),
                                        self.ret_mean)
         vn.ret_rms.var = np.full_like(np.asarray(vn.ret_rms.var, dtype=np.float64),
@@ -172,7 +181,11 @@ def load_obs_stats(path: str | os.PathLike) -> ObsStats:
     Raises:
         FileNotFoundError: no such file. ValueError: not valid statistics (named).
     """
+    from .manifest import check_shipped
+
     p = Path(path)
+    if p.is_file():
+        check_shipped(p)
     try:
         data = json.loads(p.read_text(encoding="utf-8"))
     except FileNotFoundError:
@@ -183,3 +196,19 @@ def load_obs_stats(path: str | os.PathLike) -> ObsStats:
         return ObsStats.from_json(data)
     except ValueError as exc:
         raise ValueError(f"normalization statistics {str(p)!r}: {exc}") from None
+
+
+def load_trusted_vecnormalize(path: str | os.PathLike) -> ObsStats:
+    """Statistics from SB3's pickled ``VecNormalize`` file (``VecNormalize.save``).
+
+    **Unpickling runs code from the file**: only the CLI's explicit ``--trust-checkpoint``
+    reaches this function, for a file the user vouches for. Every other path reads JSON.
+    """
+    import pickle
+
+    with open(path, "rb") as fh:
+        vn = pickle.load(fh)  # noqa: S301 - explicitly trusted by the user
+    try:
+        return ObsStats.from_vecnormalize(vn)
+    except AttributeError as exc:
+        raise ValueError(f"{str(path)!r} is not a pickled VecNormalize ({exc})") from None

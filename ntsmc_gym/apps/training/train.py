@@ -1,8 +1,14 @@
 """Train (or resume) one Stable-Baselines3 baseline on ``ntsmc_gym/ArmTracking-v0``.
 
-The learner sees exactly what the model-based controllers see: the observation of the chosen
-state estimator (adaptive UKF by default, ``[q_hat, dq_hat, q_ref, dq_ref, ddq_ref]``),
-normalized by SB3's ``VecNormalize``, whose statistics are saved next to every model file.
+The learner is built on what the model-based controllers see, the observation of the chosen
+state estimator (adaptive UKF by default), turned into tracking features by the agent's
+stack (:class:`~.agent.AgentSpec`: optional residual on a base controller, tracking
+observation, action repeat, tracking reward). PPO's observations and rewards are normalized
+by SB3's ``VecNormalize`` (SAC and TD3 take the pre-scaled features as they are); the
+statistics and the agent record (``X_agent.json``) are saved next to every model file.
+
+Every agent starts with a zero mean action and a small standard deviation
+(:func:`init_policy`): a residual agent as its base controller, a pure agent as zero torque.
 
 Output directory (``train(config)``)::
 
@@ -30,8 +36,9 @@ import numpy as np
 
 from ntsmc_gym.apps.outputs import atomic_write_json, check_output_path
 
+from .agent import AgentSpec, agent_path, load_agent_spec
 from .checkpoints import load_model, load_replay_buffer, read_model_data, save_model
-from .config import TrainConfig, algo_class, policy_kwargs, train_command_line
+from .config import LOG_STD_INIT, TrainConfig, algo_class, policy_kwargs, train_command_line
 from .evaluation import EvalHistory
 from .obs_stats import load_obs_stats
 from .paths import (
@@ -44,7 +51,7 @@ from .paths import (
     replay_buffer_path,
 )
 
-__all__ = ["TrainResult", "check_inputs", "train"]
+__all__ = ["TrainResult", "check_inputs", "init_policy", "run_agent_spec", "train"]
 
 CLIP_OBS = 10.0
 
@@ -81,7 +88,9 @@ def check_inputs(cfg: TrainConfig) -> None:
         if not (out / TRAIN_CONFIG).is_file():
             raise ValueError(f"output directory {cfg.out!r} is not empty and holds no "
                              f"training run ({TRAIN_CONFIG}): choose a new or empty one")
-    env = make_env(cfg.robot, cfg.scenario, cfg.observer, **cfg.env_overrides())
+    agent = run_agent_spec(cfg)
+    env = agent.wrap_env(make_env(cfg.robot, cfg.scenario, cfg.observer,
+                                  **cfg.env_overrides()))
     try:
         obs_shape = tuple(env.observation_space.shape)
     finally:
@@ -107,6 +116,52 @@ def check_inputs(cfg: TrainConfig) -> None:
                          f"timesteps {cfg.timesteps}")
 
 
+def run_agent_spec(cfg: TrainConfig) -> AgentSpec:
+    """The agent of a run: :meth:`TrainConfig.agent_spec` (base gains resolved now), or, when
+    resuming, the record beside the checkpoint (its gains frozen), which must agree with
+    ``cfg`` on everything but the gains. ``ValueError`` otherwise."""
+    spec = cfg.agent_spec()
+    if cfg.resume is None or not agent_path(cfg.resume).is_file():
+        if cfg.resume is not None:
+            raise ValueError(f"resume checkpoint {cfg.resume!r} has no agent record "
+                             f"{str(agent_path(cfg.resume))!r}")
+        return spec
+    saved = load_agent_spec(agent_path(cfg.resume))
+    for name in ("algo", "tracking", "action_repeat", "base", "alpha", "reward"):
+        if getattr(saved, name) != getattr(spec, name):
+            raise ValueError(f"resume checkpoint {cfg.resume!r} was trained with {name}="
+                             f"{getattr(saved, name)!r}, this run asks for "
+                             f"{getattr(spec, name)!r}")
+    return saved
+
+
+def init_policy(model: Any) -> None:
+    """Initial actor: its mean layer zeroed and a small initial standard deviation, so a
+    residual agent starts as its base controller and a pure agent as the zero-torque policy
+    (rather than as random full-range torques that throw the arm out of its limits at once).
+    SAC's log-std layer gets zero weights and the bias :data:`LOG_STD_INIT` (PPO's comes
+    from ``log_std_init``; TD3 explores with its action noise)."""
+    import torch
+
+    with torch.no_grad():
+        policy = model.policy
+        if hasattr(policy, "action_net"):  # PPO
+            layers = [policy.action_net]
+        else:  # SAC: actor.mu is a Linear; TD3: actor.mu is Sequential(..., Linear, Tanh)
+            mu = model.actor.mu
+            layers = [mu if isinstance(mu, torch.nn.Linear) else
+                      [m for m in mu if isinstance(m, torch.nn.Linear)][-1]]
+            log_std = getattr(model.actor, "log_std", None)
+            if isinstance(log_std, torch.nn.Linear):
+                log_std.weight.zero_()
+                log_std.bias.fill_(LOG_STD_INIT)
+        for layer in layers:
+            layer.weight.zero_()
+            layer.bias.zero_()
+        if getattr(model, "actor_target", None) is not None:
+            model.actor_target.load_state_dict(model.actor.state_dict())
+
+
 def _new_model(cfg: TrainConfig, venv: Any, hp: dict[str, Any], out: Path) -> Any:
     from stable_baselines3.common.noise import NormalActionNoise
 
@@ -116,9 +171,11 @@ def _new_model(cfg: TrainConfig, venv: Any, hp: dict[str, Any], out: Path) -> An
     if noise_std is not None:
         n = venv.action_space.shape[0]
         kwargs["action_noise"] = NormalActionNoise(np.zeros(n), float(noise_std) * np.ones(n))
-    return algo_class(cfg.algo)("MlpPolicy", venv, policy_kwargs=pk, seed=cfg.seed,
-                                device="cpu", tensorboard_log=str(out / "tb"), verbose=0,
-                                **kwargs)
+    model = algo_class(cfg.algo)("MlpPolicy", venv, policy_kwargs=pk, seed=cfg.seed,
+                                 device="cpu", tensorboard_log=str(out / "tb"), verbose=0,
+                                 **kwargs)
+    init_policy(model)
+    return model
 
 
 def _previous_wall_time(out: Path) -> float:
@@ -161,10 +218,12 @@ def train(cfg: TrainConfig, *, check: bool = True) -> TrainResult:
     previous = _previous_wall_time(out) if cfg.resume is not None else 0.0
     out.mkdir(parents=True, exist_ok=True)
     hp = cfg.hyperparams_full()
-    norm_reward = cfg.algo == "ppo"
+    norm = cfg.algo == "ppo"  # observations and rewards (off-policy: pre-scaled features)
+    agent = run_agent_spec(cfg)
     history = _history(cfg, out)
     closable: list[Any] = []
-    venv = make_vec_env(cfg)
+    venv = make_vec_env(cfg, agent)
+    n_joints = int(venv.action_space.shape[0])
 
     def record(status: str, steps: int, wall: float) -> dict[str, Any]:
         data = {
@@ -172,11 +231,12 @@ def train(cfg: TrainConfig, *, check: bool = True) -> TrainResult:
             "config": cfg.portable(),
             "hyperparams": hp,
             "policy_kwargs": repr({**policy_kwargs(cfg.algo), **hp.get("policy_kwargs", {})}),
-            "vecnormalize": {"norm_obs": True, "norm_reward": norm_reward,
-                             "clip_obs": CLIP_OBS},
+            "agent": agent.to_json(n_joints),
+            "vecnormalize": {"norm_obs": norm, "norm_reward": norm, "clip_obs": CLIP_OBS},
             "eval_seeds": cfg.eval_seeds() if cfg.eval_freq > 0 else [],
             "status": status,
             "timesteps": int(steps),
+            "control_steps": int(steps) * agent.action_repeat,
             "wall_time_s": previous + wall,
             "this_run_wall_time_s": wall,
         }
@@ -193,11 +253,11 @@ def train(cfg: TrainConfig, *, check: bool = True) -> TrainResult:
                 load_replay_buffer(model, rb)
             history.truncate(int(model.num_timesteps))
         else:
-            venv = VecNormalize(venv, norm_obs=True, norm_reward=norm_reward, clip_obs=CLIP_OBS,
+            venv = VecNormalize(venv, norm_obs=norm, norm_reward=norm, clip_obs=CLIP_OBS,
                                 gamma=float(hp.get("gamma", 0.99)))
             model = _new_model(cfg, venv, hp, out)
         record("running", model.num_timesteps, 0.0)
-        callbacks, closable = make_callbacks(cfg, out, history)
+        callbacks, closable = make_callbacks(cfg, out, history, agent)
         t0 = time.perf_counter()
         try:
             model.learn(total_timesteps=cfg.timesteps - int(model.num_timesteps),
@@ -207,7 +267,7 @@ def train(cfg: TrainConfig, *, check: bool = True) -> TrainResult:
             for c in closable:
                 c.close()
             ckpt = save_model(model, checkpoint_path(out, model.num_timesteps),
-                              replay_buffer=True)
+                              replay_buffer=True, agent=agent)
             record("interrupted", model.num_timesteps, time.perf_counter() - t0)
             print(f"\ninterrupted at step {model.num_timesteps}; continue with --resume {ckpt}",
                   file=sys.stderr)
@@ -216,7 +276,7 @@ def train(cfg: TrainConfig, *, check: bool = True) -> TrainResult:
             record("failed", model.num_timesteps, time.perf_counter() - t0)
             raise
         wall = time.perf_counter() - t0
-        model_path = save_model(model, out / FINAL_MODEL)
+        model_path = save_model(model, out / FINAL_MODEL, agent=agent)
         best = out / BEST_MODEL
         best_path = best if history.best is not None and best.is_file() else None
         data = record("complete", model.num_timesteps, wall)

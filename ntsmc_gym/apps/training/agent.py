@@ -1,0 +1,274 @@
+"""What an RL agent is besides its network: :class:`AgentSpec`, recorded as JSON beside every
+model (``X_agent.json``), and :class:`AgentPredictor`, which runs a trained agent on the
+estimator's observations exactly as it was trained.
+
+Training stack (inner to outer), built by :meth:`AgentSpec.wrap_env` on a ``make_env`` env
+(the state observer's output)::
+
+    [ResidualAction(base, alpha)] -> TrackingObservation -> ActionRepeat(k) -> TrackingReward
+
+so the base controller (residual agents) acts at every 500 Hz control step on the
+estimator's observation, the features (and the leaky error integral) are updated at every
+control step, and the agent decides every ``k`` steps. :class:`AgentPredictor` reproduces
+this stack step by step on a plain observed env (``compare``, ``evaluate``, the periodic
+evaluation during training): same feature code (:class:`~ntsmc_gym.wrappers.TrackingFeatures`),
+same residual arithmetic (:func:`~ntsmc_gym.wrappers.residual_command`), same base gains
+(recorded in the file, not looked up again).
+
+File layout::
+
+    {"format": "ntsmc-gym/agent", "version": 1, "algo": "sac",
+     "observation": {"name": "tracking", "config": {...TrackingConfig...},
+                     "layout": {"e": [0, 6], ...}},
+     "action_repeat": 4,
+     "residual": {"base": "pd", "params": {...}, "gains_source": "...", "alpha": 0.1} | null,
+     "reward": {...TrackingReward keywords...}}
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ntsmc_gym.apps.outputs import atomic_write_json
+
+from .manifest import check_shipped
+
+__all__ = ["AGENT_FORMAT", "AgentPredictor", "AgentSpec", "agent_path", "load_agent_spec",
+           "save_agent_spec"]
+
+AGENT_FORMAT = "ntsmc-gym/agent"
+_REWARD_KEYS = ("error_scale", "error_clip", "action_rate_weight", "gamma",
+                "termination_reward")
+
+
+def agent_path(model_path: str | os.PathLike) -> Path:
+    """``X.zip`` -> ``X_agent.json``."""
+    p = Path(model_path)
+    stem = p.name[:-4] if p.name.endswith(".zip") else p.name
+    return p.with_name(stem + "_agent.json")
+
+
+@dataclass(frozen=True)
+class AgentSpec:
+    """The wrappers an agent was trained inside (everything but the network).
+
+    Attributes:
+        algo: ``"ppo"``, ``"sac"`` or ``"td3"``.
+        tracking: :class:`~ntsmc_gym.wrappers.TrackingConfig` fields (JSON floats).
+        action_repeat: control steps per agent decision (>= 1).
+        base: residual base controller name (``make_policy``), or ``None`` (pure torque).
+        base_params: its gains (config dataclass fields), as resolved when training began.
+        gains_source: where they came from (``"default"`` or a gains file name).
+        alpha: residual authority, fraction of τ_max.
+        reward: :class:`~ntsmc_gym.wrappers.TrackingReward` keywords (training only).
+    """
+
+    algo: str
+    tracking: dict[str, float] = field(default_factory=dict)
+    action_repeat: int = 4
+    base: str | None = None
+    base_params: dict[str, Any] = field(default_factory=dict)
+    gains_source: str = "default"
+    alpha: float = 0.1
+    reward: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        from ntsmc_gym.wrappers import TrackingConfig
+
+        from .config import ALGOS
+
+        if self.algo not in ALGOS:
+            raise ValueError(f"unknown algo {self.algo!r}: expected one of {list(ALGOS)}")
+        if not isinstance(self.tracking, dict):
+            raise ValueError(f"tracking must be a dict, got {type(self.tracking).__name__}")
+        unknown = set(self.tracking) - set(TrackingConfig.__dataclass_fields__)
+        if unknown:
+            raise ValueError(f"unknown tracking option(s) {sorted(unknown)}; valid: "
+                             f"{sorted(TrackingConfig.__dataclass_fields__)}")
+        object.__setattr__(self, "tracking", TrackingConfig(**self.tracking).to_json())
+        r = self.action_repeat
+        if isinstance(r, bool) or not isinstance(r, int) or r < 1:
+            raise ValueError(f"action_repeat must be an integer >= 1, got {r!r}")
+        if self.base is not None:
+            from ntsmc_gym.policies import available_policies
+
+            if self.base not in available_policies():
+                raise ValueError(f"unknown residual base {self.base!r}: expected one of "
+                                 f"{available_policies()}")
+        a = self.alpha
+        if isinstance(a, bool) or not isinstance(a, int | float) or not math.isfinite(a) or \
+                not 0 < a <= 1:
+            raise ValueError(f"alpha must be in (0, 1], got {a!r}")
+        if not isinstance(self.reward, dict) or set(self.reward) - set(_REWARD_KEYS):
+            raise ValueError(f"reward options must be a dict with keys among "
+                             f"{list(_REWARD_KEYS)}, got {self.reward!r}")
+        for name in ("base_params", "reward"):
+            try:
+                json.dumps(getattr(self, name), allow_nan=False)
+            except (TypeError, ValueError) as exc:
+                raise ValueError(f"{name} must be plain JSON values ({exc})") from None
+
+    @property
+    def residual(self) -> bool:
+        return self.base is not None
+
+    # ------------------------------------------------------------------ JSON
+    def to_json(self, n_joints: int | None = None) -> dict[str, Any]:
+        from ntsmc_gym.wrappers.tracking import tracking_layout
+
+        obs: dict[str, Any] = {"name": "tracking", "config": dict(self.tracking)}
+        if n_joints is not None:
+            obs["layout"] = {k: [s.start, s.stop]
+                             for k, s in tracking_layout(int(n_joints)).items()}
+        return {"format": AGENT_FORMAT, "version": 1, "algo": self.algo, "observation": obs,
+                "action_repeat": self.action_repeat,
+                "residual": None if self.base is None else {
+                    "base": self.base, "params": dict(self.base_params),
+                    "gains_source": self.gains_source, "alpha": self.alpha},
+                "reward": dict(self.reward)}
+
+    @classmethod
+    def from_json(cls, data: Any) -> AgentSpec:
+        """Parse :meth:`to_json`'s output (``ValueError`` on anything else)."""
+        if not isinstance(data, dict) or data.get("format") != AGENT_FORMAT:
+            raise ValueError(f"not an {AGENT_FORMAT!r} document")
+        if data.get("version") != 1:
+            raise ValueError(f"unsupported {AGENT_FORMAT} version {data.get('version')!r}")
+        try:
+            obs, res = data["observation"], data.get("residual")
+            if obs.get("name") != "tracking":
+                raise ValueError(f"unknown observation {obs.get('name')!r}")
+            kw: dict[str, Any] = {}
+            if res is not None:
+                kw = dict(base=res["base"], base_params=dict(res.get("params", {})),
+                          gains_source=str(res.get("gains_source", "default")),
+                          alpha=res["alpha"])
+            spec = cls(algo=data["algo"], tracking=dict(obs["config"]),
+                       action_repeat=data["action_repeat"], reward=dict(data.get("reward", {})),
+                       **kw)
+        except (KeyError, TypeError, AttributeError) as exc:
+            raise ValueError(f"malformed {AGENT_FORMAT} document ({type(exc).__name__}: "
+                             f"{exc})") from None
+        layout = obs.get("layout")
+        if layout is not None:
+            n = len(range(*layout["e"]))
+            if spec.to_json(n)["observation"]["layout"] != layout:
+                raise ValueError(f"recorded observation layout {layout} is not this "
+                                 "version's TrackingObservation layout")
+        return spec
+
+    # ------------------------------------------------------------------ envs
+    def make_base(self, env: Any) -> Any:
+        """The residual base controller on ``env`` (``None`` for a pure agent)."""
+        if self.base is None:
+            return None
+        from ntsmc_gym.policies import make_policy
+
+        return make_policy(self.base, env, **self.base_params)
+
+    def wrap_env(self, env: Any) -> Any:
+        """The training stack on an observed env (see the module docstring)."""
+        from ntsmc_gym.wrappers import (
+            ActionRepeat,
+            ResidualAction,
+            TrackingObservation,
+            TrackingReward,
+        )
+
+        if self.base is not None:
+            env = ResidualAction(env, self.make_base(env), alpha=self.alpha)
+        env = TrackingObservation(env, **self.tracking)
+        env = ActionRepeat(env, self.action_repeat)
+        return TrackingReward(env, **self.reward)
+
+
+def save_agent_spec(spec: AgentSpec, path: str | os.PathLike, n_joints: int) -> Path:
+    """Write ``spec`` to ``path`` (JSON, atomically)."""
+    return atomic_write_json(path, spec.to_json(n_joints))
+
+
+def load_agent_spec(path: str | os.PathLike) -> AgentSpec:
+    """Read :func:`save_agent_spec`'s file (JSON only: no code runs; a shipped file is checked
+    against its manifest first)."""
+    p = Path(path)
+    check_shipped(p)
+    try:
+        data = json.loads(p.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise FileNotFoundError(f"agent record {str(p)!r} does not exist") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ValueError(f"agent record {str(p)!r} is not JSON ({exc})") from None
+    try:
+        return AgentSpec.from_json(data)
+    except ValueError as exc:
+        raise ValueError(f"agent record {str(p)!r}: {exc}") from None
+
+
+class AgentPredictor:
+    """A trained agent on a plain observed env, behind SB3's ``predict`` (one env).
+
+    Reproduces :meth:`AgentSpec.wrap_env`'s stack: on every call the features are advanced
+    with the new observation, every ``action_repeat`` calls the network is asked (observation
+    normalized by ``stats``, deterministic), and a residual agent adds its action to the base
+    controller's of this step.
+
+    Args:
+        model: the SB3 model. stats: its :class:`~.obs_stats.ObsStats` (or ``None``).
+        spec: the agent's record. env: the observed env it runs on (the base is built on it).
+    """
+
+    sliding_variable = None
+
+    def __init__(self, model: Any, stats: Any, spec: AgentSpec, env: Any) -> None:
+        from ntsmc_gym.spec import task_spec
+        from ntsmc_gym.wrappers import TrackingConfig, TrackingFeatures
+
+        ts = task_spec(env)
+        self.model, self.spec = model, spec
+        self.stats = stats if stats is not None and stats.norm_obs else None
+        self.features = TrackingFeatures(dict(ts.obs_layout), ts.n_joints, ts.control_dt,
+                                         TrackingConfig(**spec.tracking))
+        expected = (self.features.dim,)
+        if tuple(model.observation_space.shape) != expected:
+            raise ValueError(f"the model takes observations of shape "
+                             f"{tuple(model.observation_space.shape)}, its agent record gives "
+                             f"{expected}")
+        self.base = spec.make_base(env)
+        self.n = ts.n_joints
+        self._k = 0
+        self._agent = np.zeros(self.n, dtype=np.float32)
+        self._feat: np.ndarray | None = None
+
+    def predict(self, observation: np.ndarray, state: Any = None,
+                episode_start: np.ndarray | None = None,
+                deterministic: bool = True) -> tuple[np.ndarray, Any]:
+        from ntsmc_gym.wrappers import residual_command
+
+        obs = np.asarray(observation)
+        if obs.ndim != 1:
+            raise ValueError(f"AgentPredictor runs one env: observation of shape {obs.shape}")
+        start = self._feat is None or (episode_start is not None and
+                                       bool(np.asarray(episode_start).reshape(-1)[0]))
+        if start:
+            self._k = 0
+            self._agent = np.zeros(self.n, dtype=np.float32)
+            self._feat = self.features.reset(obs)
+        else:
+            self._feat = self.features.step(obs, self._agent)
+        if self._k % self.spec.action_repeat == 0:
+            x = self._feat if self.stats is None else self.stats.normalize(self._feat)
+            a, _ = self.model.predict(x, deterministic=deterministic)
+            self._agent = np.asarray(a, dtype=np.float32).reshape(-1)
+        self._k += 1
+        if self.base is None:
+            return self._agent.copy(), state
+        base, _ = self.base.predict(obs, state=None, episode_start=np.array([start]),
+                                    deterministic=True)
+        return residual_command(base, self._agent, self.spec.alpha), state
