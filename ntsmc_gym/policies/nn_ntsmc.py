@@ -51,14 +51,18 @@ class NNNTSMCConfig:
     ``"state"``): ``z_centres`` 1-D Gaussians per normalized coordinate on ``[−1, 1]``,
     velocities normalized by ``dq_range`` (rad/s), accelerations by ``ddq_range`` (rad/s²),
     positions by the joint limits. Gaussian widths ``width`` × grid spacing;
-    ``gain`` Γ (learning rate), ``sigma`` (σ-modification), ``w_max`` bound on
-    ``‖Ŵ_i‖`` (projection, rad/s²), ``n_floor`` ν (rad/s) floor of ``|ė|`` inside ``N(ė)``
-    of the weight law (0 = the exact Lyapunov law).
+    ``gain`` Γ (learning rate; with the default ``"reference"`` inputs and modulation
+    1e6-5e6 works on the PUMA 560 under ``full``, docs/controllers.md), ``sigma``
+    (σ-modification), ``w_max`` bound on ``‖Ŵ_i‖`` (projection, rad/s²), ``n_floor`` ν
+    (rad/s) floor of ``|ė|`` inside ``N(ė)`` of the weight law (0 = the exact Lyapunov law).
     Robust part: ``k_s`` (1/s², linear in s), ``k_r`` (rad/s²) and ``phi`` (rad) of
     ``k_r tanh(s/φ)``; ``k_r_fraction`` ``c_r`` (``None``: off) raises it per joint to at
     least ``c_r τ_max,i / m_i`` (``m_i`` the diagonal of ``M0(q_home)``): the acceleration a
     torque uncertainty of ``c_r τ_max`` causes, i.e. a robust gain sized from the bound
-    (module docstring of :class:`NNNTSMCPolicy`).
+    (module docstring of :class:`NNNTSMCPolicy`). Off by default: while reaching, ``K_s s``
+    already exceeds the measured bound once ``|s|`` is above about 8 mrad (PUMA 560,
+    ``full``), and raising ``k_r`` trades a few % RMSE for more chattering
+    (docs/controllers.md).
     Modulation (Sanner & Slotine 1992): ``nn_band`` b (rad; ``None``: off) scales the
     network's output and its learning by ``m_i = exp(−s_i²/(2b²))``: the network acts near
     the surface, the robust terms alone during reaching (no weight wind-up while |s| ≫ b).

@@ -17,7 +17,8 @@ File format (JSON object, UTF-8)::
 ``"augmented"`` (state ``[q, dq, d]``, ``d`` the joint-torque disturbance in N·m, its entries
 the random-walk variances per control step, (N·m)²; read by
 :class:`~ntsmc_gym.wrappers.AugmentedUKFObservation` through ``make_observer``);
-``len(R_diag)`` is ``n`` (positions measured) or ``2 n`` (positions and velocities). Files are written atomically (temp file in the same directory, then ``os.replace``).
+``len(R_diag)`` is ``n`` (positions measured) or ``2 n`` (positions and velocities).
+Files are written atomically (temp file in the same directory, then ``os.replace``).
 """
 
 from __future__ import annotations
