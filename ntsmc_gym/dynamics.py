@@ -14,6 +14,8 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
+_ndarray, _float64 = np.ndarray, np.dtype(np.float64)
+
 
 class NominalModel:
     """Rigid-body dynamics ``(M(q) + diag(J_a)) q̈ + C(q, q̇) q̇ + G(q) = τ`` of a fixed-base arm
@@ -102,7 +104,16 @@ class NominalModel:
 
     def inverse_dynamics(self, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray) -> np.ndarray:
         """``τ = M q̈ + C q̇ + G`` (recursive Newton-Euler), N·m."""
-        single, (qb, dqb, ab) = self._as_batch(q, dq, ddq)
+        if (q.__class__ is _ndarray and dq.__class__ is _ndarray and ddq.__class__ is _ndarray
+                and q.ndim == 2 and q.shape == dq.shape == ddq.shape and q.shape[1] == self.n
+                and q.dtype == dq.dtype == ddq.dtype == _float64):
+            # a (B, n) float batch (the controllers' call, B = 1): nothing to convert or check
+            # (the same numbers as the general path)
+            if q.shape[0] == 1:
+                return pin.rnea(self.model, self.data, q[0], dq[0], ddq[0])[None]
+            single, qb, dqb, ab = False, q, dq, ddq
+        else:
+            single, (qb, dqb, ab) = self._as_batch(q, dq, ddq)
         m, d = self.model, self.data
         out = np.array(
             [pin.rnea(m, d, qk, vk, ak) for qk, vk, ak in zip(qb, dqb, ab, strict=True)]

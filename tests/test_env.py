@@ -160,6 +160,32 @@ def test_batch_stepper_equals_step_bit_for_bit(batch, dt):
             model.batch_stepper(**bad)
 
 
+def test_inverse_dynamics_fast_path_equals_the_general_path():
+    """A (B, n) float64 batch skips the argument conversion (the controllers' call); the
+    torques are the checked path's to the last bit, and bad shapes still raise."""
+    import pinocchio as pin
+
+    from ntsmc_gym.dynamics import NominalModel
+
+    model = NominalModel(load_robot("puma560").urdf_path)
+    rng = np.random.default_rng(7)
+    for batch in (1, 3):
+        q, dq, ddq = (rng.uniform(-1, 1, (batch, 6)) for _ in range(3))
+        fast = model.inverse_dynamics(q, dq, ddq)
+        general = model.inverse_dynamics(q.tolist(), dq.tolist(), ddq.tolist())
+        rows = np.array([pin.rnea(model.model, model.data, *x) for x in zip(q, dq, ddq,
+                                                                           strict=True)])
+        assert fast.shape == (batch, 6) and np.array_equal(fast, general)
+        assert np.array_equal(fast, rows)
+    obs = rng.uniform(-1, 1, (1, 18))  # column slices of one observation, as predict passes
+    assert np.array_equal(model.inverse_dynamics(obs[:, :6], obs[:, 6:12], obs[:, 12:]),
+                          model.inverse_dynamics(obs[0, :6], obs[0, 6:12], obs[0, 12:])[None])
+    with pytest.raises(ValueError, match="shape"):
+        model.inverse_dynamics(np.zeros((1, 5)), np.zeros((1, 5)), np.zeros((1, 5)))
+    with pytest.raises(ValueError, match="batch sizes"):
+        model.inverse_dynamics(np.zeros((2, 6)), np.zeros((1, 6)), np.zeros((1, 6)))
+
+
 def test_plant_solve_is_numpys_solve():
     from ntsmc_gym.envs.plant import _solve
 

@@ -131,6 +131,7 @@ class ArmTrackingEnv(gym.Env):
         self._tau_max = self.robot.torque_limits.astype(float)
         self._lo = self.robot.joint_limits[:, 0]
         self._hi = self.robot.joint_limits[:, 1]
+        self._limits = (self._lo.tolist(), self._hi.tolist())  # the same, as Python floats
         arm = self.robot.armature
         #: the published task contract (:mod:`ntsmc_gym.spec`); wrappers update its layout
         self.task_spec = ArmTaskSpec(
@@ -274,8 +275,9 @@ class ArmTrackingEnv(gym.Env):
         self._steps += 1
         self._tau = tau_cmd
         obs, info = self._observe()
-        # NaN fails every comparison, so one test covers the limits and finiteness of q.
-        inside = bool(((q >= self._lo) & (q <= self._hi)).all())
+        # NaN fails every comparison, so one test covers the limits and finiteness of q
+        # (Python floats: the same IEEE comparisons as numpy's, without its per-call cost)
+        inside = all(lo <= v <= hi for v, lo, hi in zip(q.tolist(), *self._limits, strict=True))
         finite = inside or bool(np.isfinite(q).all())
         finite = finite and math.isfinite(float(dq @ dq))
         if finite:

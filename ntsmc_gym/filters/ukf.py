@@ -264,8 +264,16 @@ class UnscentedKalmanFilter:
         """
         n_rep = self.n_repairs
         try:
-            X = self._draw(self.x, self.P, "predict", False)[0]
-            Xf = np.asarray(self.fx(X, u), dtype=float)
+            pts = self.points
+            if self._fast_points:  # _draw(x, P, "predict", False) without its dispatch
+                X = pts._points(self.x, self.P, "predict")
+                if pts.last_jitter > 0.0:
+                    self.n_repairs += 1
+            else:
+                X = self._draw(self.x, self.P, "predict", False)[0]
+            Xf = self.fx(X, u)
+            if Xf.__class__ is not np.ndarray or Xf.dtype != np.float64:
+                Xf = np.asarray(Xf, dtype=float)
             if Xf.shape != X.shape:
                 raise ValueError(f"fx(X, u) must return shape {X.shape}, got {Xf.shape}")
             x = self.Wm @ Xf

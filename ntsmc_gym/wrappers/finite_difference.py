@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import gymnasium as gym
 import numpy as np
 
@@ -56,7 +58,8 @@ class FiniteDifferenceObservation(EstimatorObservation):
     def _advance(self, z: np.ndarray, tau: np.ndarray, info: dict
                  ) -> tuple[np.ndarray, np.ndarray]:
         n = self.n
-        z = np.nan_to_num(z)
+        if not math.isfinite(np.add.reduce(z)):  # z is a new array: finite, it is used as is
+            z = np.nan_to_num(z)
         v = z[n:] if self.measures_velocity else (z[:n] - self._q_prev) / self.control_dt
         self._dq = self._dq + self.beta * (v - self._dq)
         self._q_prev = z[:n].copy()

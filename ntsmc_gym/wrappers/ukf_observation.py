@@ -374,4 +374,11 @@ class OracleUKFObservation(UKFObservation):
         var = [np.asarray(info["noise_std"], dtype=float) ** 2]
         if self.measures_velocity:
             var.append(np.asarray(info["velocity_noise_std"], dtype=float) ** 2)
-        self.ukf.R = np.diag(np.maximum(np.concatenate(var), 1e-12))
+        r = np.maximum(np.concatenate(var), 1e-12)
+        if r.shape == (self.dim_z,) and math.isfinite(np.add.reduce(r)):
+            # finite variances >= 1e-12 on a diagonal: symmetric positive definite by
+            # construction, so the setter's per-step checks are skipped (its symmetrized copy
+            # of a diagonal matrix is the same matrix)
+            self.ukf.set_noise("R", np.diag(r), validate=False)
+        else:  # the validating setter, for its clear error
+            self.ukf.R = np.diag(r)
