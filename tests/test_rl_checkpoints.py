@@ -152,28 +152,57 @@ def test_tiny_residual_run_resumes(residual_run):
 
 
 # ------------------------------------------------------------------ no code from files
-@pytest.mark.parametrize("field", ["observation_space", "policy_kwargs", "lr_schedule",
-                                   "planted"])
-def test_payload_in_zip_data_runs_nothing(residual_run, tmp_path, field):
-    _, res = residual_run
-    model = _copy_model(res.model_path, tmp_path / "m")
-    marker = tmp_path / "ran.txt"
-    evil = model.with_name("evil.zip")
+def _plant(model: Path, field: str, marker: Path) -> Path:
+    """A copy ``evil.zip`` of ``model`` whose ``data`` entry ``field`` carries a payload (the
+    statistics and agent record copied beside it)."""
+    evil = model.with_name(f"evil_{field}.zip")
     with zipfile.ZipFile(model) as src, zipfile.ZipFile(evil, "w") as dst:
         for item in src.infolist():
             data = src.read(item.filename)
             if item.filename == "data":
                 d = json.loads(data)
-                entry = d.get(field, {":type:": "<class 'builtins.object'>"})
+                entry = d.get(field) or {":type:": "<class 'builtins.object'>"}
                 d[field] = {**entry, ":serialized:": _payload(marker)}
                 data = json.dumps(d).encode()
             dst.writestr(item, data)
-    for f in model.parent.iterdir():  # the statistics and agent record beside it
+    for f in model.parent.iterdir():
         if f.name.startswith("model_"):
-            shutil.copyfile(f, f.with_name(f.name.replace("model_", "evil_")))
-    code = _evaluate(evil, tmp_path)
+            shutil.copyfile(f, f.with_name(f.name.replace("model_", f"evil_{field}_")))
+    return evil
+
+
+_FIELDS = ["observation_space", "action_space", "policy_kwargs", "lr_schedule",
+           "action_noise", "planted"]
+
+
+def test_payload_in_zip_data_runs_nothing(residual_run, tmp_path):
+    """Every pickled field of the zip's ``data`` (and an unknown planted one): the loader
+    rebuilds the field from its plain siblings or refuses it, and never unpickles."""
+    _, res = residual_run
+    model = _copy_model(res.model_path, tmp_path / "m")
+    env = make_env("puma560", "nominal", "adaptive", episode_seconds=SHORT)
+    try:
+        for field in _FIELDS:
+            marker = tmp_path / f"ran_{field}.txt"
+            evil = _plant(model, field, marker)
+            try:
+                make_predictor(str(evil), env).predict(env.reset(seed=1000)[0])
+            except ValueError:
+                pass  # refused: fine, nothing ran
+            assert not marker.exists(), f"a payload in the model's data field {field!r} ran"
+    finally:
+        env.close()
+
+
+def test_evaluate_runs_no_payload_from_the_zip_data(residual_run, tmp_path):
+    """The same through ``ntsmc-gym evaluate``: exit code 0 (loaded from plain fields) or 2
+    (refused), the payload never runs."""
+    _, res = residual_run
+    model = _copy_model(res.model_path, tmp_path / "m")
+    marker = tmp_path / "ran.txt"
+    code = _evaluate(_plant(model, "observation_space", marker), tmp_path)
     assert not marker.exists(), "a payload in the model's data ran"
-    assert code in (0, 2)  # loads from plain fields, or refuses: either way nothing ran
+    assert code in (0, 2)
 
 
 @pytest.mark.parametrize("where", ["json", "pkl"])
