@@ -72,10 +72,12 @@ def tuned(tmp_path_factory):
     return res, out
 
 
-def test_tiny_run_is_no_worse_than_the_defaults_and_reproducible(tuned) -> None:
+def test_tiny_run_improves_on_the_defaults_and_is_reproducible(tuned) -> None:
     res, out = tuned
     assert res.optimizer.nfev == 8
-    assert res.cost <= res.default_cost
+    # strictly better on the training seeds: the defaults are kept only if nothing beats them,
+    # so <= alone could not fail; CTC's default ω = 30 rad/s is far from the optimum on full
+    assert res.cost < 0.9 * res.default_cost
     assert res.default_cost == pytest.approx(independent_cost("ctc", default_params("ctc")),
                                              rel=1e-12)
     # the file's gains give the file's cost in an independent rollout
