@@ -474,3 +474,24 @@ def test_positive_semidefinite_Q_is_accepted_indefinite_is_not():
         UnscentedKalmanFilter(**{**_ok(), "hx": None, "H": np.eye(2)})
     with pytest.raises(ValueError, match="hx must be callable"):
         UnscentedKalmanFilter(**{**_ok(), "hx": None})
+
+
+def test_sage_husa_Q_estimate_converges_to_the_true_process_noise():
+    # R known and fixed, Q started 10x too small: the recursive Q estimate
+    # (1-d) Q + d (K y yᵀ Kᵀ + P⁺ − (P⁻ − Q)) is unbiased in steady state, so its time
+    # average over the second half sits near the true 0.01. Dropping the "+ Q" or using
+    # y yᵀ in place of K y yᵀ Kᵀ breaks it (the first drives Q to its floor, the second
+    # has the wrong shape).
+    rng = np.random.default_rng(3)
+    r_true = np.array([0.04, 0.25])
+    _, zs = _scalar_system(6000, rng, r_true)
+    ukf = _scalar_ukf(np.diag(r_true), SageHusaNoiseEstimator(b=0.995, adapt="Q"))
+    ukf.Q = np.array([[0.001]])
+    ukf.reset(np.zeros(1), np.eye(1))
+    hist = []
+    for z in zs:
+        ukf.predict()
+        ukf.update(z)
+        hist.append(ukf.Q[0, 0])
+    assert np.mean(hist[3000:]) == pytest.approx(0.01, rel=0.25)
+    np.testing.assert_allclose(np.diag(ukf.R), r_true)  # R was not touched
