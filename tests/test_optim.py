@@ -265,3 +265,22 @@ def test_bench_main_writes_table(tmp_path) -> None:
     text = out.read_text()
     assert rc == 0
     assert "| sphere | 2 |" in text and "MCSS/CSS" in text
+
+
+def test_mcss_bound_rule_moves_half_way_never_onto_the_bound():
+    # a linear cost pulls every charged particle into the upper corner; MCSS's rule puts a
+    # component that would leave the box half way between its old value and the bound, so
+    # candidates approach the bound without landing on it (plain clipping, which ask()
+    # would otherwise apply, puts them exactly on it)
+    from ntsmc_gym.optim import ModifiedChargedSystemSearch
+
+    opt = ModifiedChargedSystemSearch([(0.0, 1.0)] * 4, n_agents=10, max_iter=30, seed=0)
+    opt.age_limit = 0  # no memory-based restarts, whose clip may touch the bound
+    xs = []
+    while not opt.done:
+        x = opt.ask()
+        xs.append(x)
+        opt.tell(-x.sum(axis=1))
+    xs = np.concatenate(xs)
+    assert xs.max() > 0.99  # the particles were pushed against the bound
+    assert (xs < 1.0).all() and (xs > 0.0).all()
