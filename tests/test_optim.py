@@ -284,3 +284,23 @@ def test_mcss_bound_rule_moves_half_way_never_onto_the_bound():
     xs = np.concatenate(xs)
     assert xs.max() > 0.99  # the particles were pushed against the bound
     assert (xs < 1.0).all() and (xs > 0.0).all()
+
+
+def test_mcss_depends_on_cost_ranks_only():
+    # rank-based charges, comparisons for memory and acceptance: any strictly increasing
+    # transform of the cost gives the same candidates, point for point (cost-scaled,
+    # linear charges would not)
+    from ntsmc_gym.optim import ModifiedChargedSystemSearch
+
+    def candidates(transform):
+        opt = ModifiedChargedSystemSearch([(-5.0, 5.0)] * 3, n_agents=10, max_iter=20, seed=4)
+        out = []
+        while not opt.done:
+            x = opt.ask()
+            out.append(x)
+            opt.tell(transform(np.array([rastrigin(v) for v in x])))
+        return np.concatenate(out)
+
+    plain = candidates(lambda f: f)
+    assert np.array_equal(plain, candidates(lambda f: np.exp(f / 10.0)))
+    assert np.array_equal(plain, candidates(lambda f: 1e6 * f**3 + 5.0))
