@@ -38,7 +38,7 @@ import numpy as np
 
 from ntsmc_gym.apps.outputs import atomic_write_json
 
-from .manifest import check_shipped
+from .manifest import read_checked_json
 
 __all__ = ["AGENT_FORMAT", "AgentPredictor", "AgentSpec", "agent_path", "load_agent_spec",
            "save_agent_spec"]
@@ -198,13 +198,7 @@ def load_agent_spec(path: str | os.PathLike) -> AgentSpec:
     """Read :func:`save_agent_spec`'s file (JSON only: no code runs; a shipped file is checked
     against its manifest first)."""
     p = Path(path)
-    check_shipped(p)
-    try:
-        data = json.loads(p.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise FileNotFoundError(f"agent record {str(p)!r} does not exist") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise ValueError(f"agent record {str(p)!r} is not JSON ({exc})") from None
+    data = read_checked_json(p, "agent record")
     try:
         return AgentSpec.from_json(data)
     except ValueError as exc:

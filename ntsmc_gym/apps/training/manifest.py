@@ -23,7 +23,8 @@ from pathlib import Path
 from ntsmc_gym import PACKAGE_DIR
 from ntsmc_gym.apps.outputs import atomic_write_json
 
-__all__ = ["MANIFEST", "PACKAGE_BASELINES", "check_shipped", "sha256", "update_manifest"]
+__all__ = ["MANIFEST", "PACKAGE_BASELINES", "check_shipped", "read_checked_json", "sha256",
+           "update_manifest"]
 
 MANIFEST = "MANIFEST.json"
 FORMAT = "ntsmc-gym/baseline-manifest"
@@ -84,6 +85,25 @@ def check_shipped(path: str | os.PathLike) -> None:
     if sha256(p) != files[key]:
         raise ValueError(f"shipped checkpoint file {key!r} does not match its SHA-256 in "
                          f"{str(manifest)!r}: it was modified after export; refusing to load it")
+
+
+def read_checked_json(path: str | os.PathLike, what: str, verb: str = "is") -> object:
+    """Parse the JSON file ``path`` (``what`` names it in errors, e.g. ``"agent record"``),
+    after :func:`check_shipped` if it exists. Only ``json.loads``: no code runs.
+
+    Raises:
+        FileNotFoundError: no such file. ValueError: a tampered shipped file, or not JSON.
+    """
+    p = Path(path)
+    if p.is_file():
+        check_shipped(p)
+    try:
+        return json.loads(p.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise FileNotFoundError(f"{what} {str(p)!r} {'does' if verb == 'is' else 'do'} "
+                                "not exist") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ValueError(f"{what} {str(p)!r} {verb} not JSON ({exc})") from None
 
 
 def update_manifest(directory: str | os.PathLike) -> Path:

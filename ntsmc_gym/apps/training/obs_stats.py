@@ -181,17 +181,10 @@ def load_obs_stats(path: str | os.PathLike) -> ObsStats:
     Raises:
         FileNotFoundError: no such file. ValueError: not valid statistics (named).
     """
-    from .manifest import check_shipped
+    from .manifest import read_checked_json
 
     p = Path(path)
-    if p.is_file():
-        check_shipped(p)
-    try:
-        data = json.loads(p.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise FileNotFoundError(f"normalization statistics {str(p)!r} do not exist") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise ValueError(f"normalization statistics {str(p)!r} are not JSON ({exc})") from None
+    data = read_checked_json(p, "normalization statistics", "are")
     try:
         return ObsStats.from_json(data)
     except ValueError as exc:
