@@ -114,6 +114,7 @@ def test_bbob_runner_tiny_budget_every_method():
     assert all(r.nfev == 100 for r in runs if r.function == 15)
 
 
+@pytest.mark.slow  # end to end
 def test_bbob_command_writes_the_output_set(tmp_path, capsys):
     _needs("cocoex", "cma")
     out = tmp_path / "bbob"
@@ -155,6 +156,7 @@ def test_ukf_suite_runs_on_a_tiny_budget(capsys):
     assert "baseline: CSS, same budget and seeds" in out
 
 
+@pytest.mark.slow  # end to end
 def test_quick_bbob_run_is_real_and_within_budget(tmp_path, capsys):
     """The documented quick run (``--dims 2 5 --budget-multiplier 100``) on 4 of the 24
     functions (one per group shown in docs/optim_benchmark.md) and one instance."""

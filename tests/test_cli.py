@@ -42,11 +42,12 @@ def test_evaluate_end_to_end(tmp_path, capsys):
 
 @pytest.fixture(scope="module")
 def tiny_checkpoint(tmp_path_factory):
-    """A PPO checkpoint from ``ntsmc-gym train`` with a few hundred steps."""
+    """A PPO checkpoint from ``ntsmc-gym train`` with a few hundred steps (tiny rollouts)."""
     out = tmp_path_factory.mktemp("train")
     rc = main(["train", "--algo", "ppo", "--timesteps", "200", "--out", str(out),
                "--episode-seconds", "0.1", "--eval-freq", "0", "--checkpoint-freq", "0",
-               "--no-progress"])
+               "--hyperparam", "n_steps=64", "--hyperparam", "batch_size=64",
+               "--hyperparam", "n_epochs=1", "--no-progress"])
     assert rc == 0
     assert (out / "model.zip").is_file() and (out / "model_obs_stats.json").is_file()
     cfg = json.loads((out / "train_config.json").read_text())
@@ -67,7 +68,11 @@ def test_compare_end_to_end_with_checkpoint(tmp_path, tiny_checkpoint, capsys):
     assert len(rows) == 1 + 3 * 2
     assert {(r[0], r[1]) for r in rows[1:]} == {(p, s) for p in ("pd", "nn-ntsmc", "model")
                                                  for s in ("nominal", "full")}
-    assert all(np.isfinite(float(r[3])) for r in rows[1:])
+    # real RMSEs (a non-finite error would be the sentinel pi): the controllers track to
+    # about a centiradian in 0.2 s, the untrained model does worse but stays below a radian
+    rmse = {(r[0], r[1]): float(r[3]) for r in rows[1:]}
+    assert all(0 < v < 1.0 for v in rmse.values())
+    assert all(rmse[("pd", s)] < 0.05 and rmse[("nn-ntsmc", s)] < 0.05 for s in ("nominal", "full"))
     report = (out / "report.md").read_text()
     assert "ntsmc-gym compare" in report  # the command that produced it
     assert "## Scenario `full`" in report and "**model** against **nn-ntsmc**" in report
@@ -113,8 +118,13 @@ def test_argparse_errors_exit_2():
 
 
 def test_tune_ukf_tiny_budget(tmp_path, capsys):
+    """The file's contents in detail: tests/test_output_files.py::test_tune_ukf_file_contents."""
     out = tmp_path / "tuned.json"
     rc = main(["tune-ukf", "--budget", "4", "--episode-seconds", "0.2", "--episode-seeds", "0",
                "--no-progress", "--out", str(out)])
     assert rc == 0
-    assert "Q_diag" in json.loads(out.read_text())
+    data = json.loads(out.read_text())
+    q, r = np.array(data["Q_diag"]), np.array(data["R_diag"])
+    assert q.shape == (12,) and r.shape == (6,) and np.all(q > 0) and np.all(r > 0)
+    assert data["seeds"] == [0] and data["nfev"] == 4 and 0 < data["cost"] < 1
+    assert f"best rmse cost {data['cost']:.6g}" in capsys.readouterr().out

@@ -297,11 +297,16 @@ def test_random_configs_build_a_finite_env_or_name_the_bad_knob(drawn):
     same = {k: v for k, v in cfg.flat().items() if k != "scenario"}
     assert ArmTrackingConfig.from_scenario(scenario, **same) == cfg == cfg.replace()
     try:
-        obs, _ = env.reset(seed=0)
-        assert np.isfinite(obs).all()
+        obs, info = env.reset(seed=0)
+        lay = env.unwrapped.obs_layout
+        w = cfg.reward.reward_effort_weight
         for _ in range(3):
-            obs, reward, term, trunc, _ = env.step(np.zeros(env.action_space.shape))
-            assert np.isfinite(obs).all() and math.isfinite(reward)
+            # isfinite(obs) would always hold (a non-finite state is zeroed): check values
+            assert np.all(np.isfinite(info["q"])) and np.all(np.isfinite(info["dq"]))
+            np.testing.assert_array_equal(obs[lay["q_ref"]], np.float32(info["q_ref"]))
+            np.testing.assert_array_equal(obs[lay["dq_ref"]], np.float32(info["dq_ref"]))
+            obs, reward, term, trunc, info = env.step(np.zeros(env.action_space.shape))
+            assert -w <= reward <= 1.0 or info.get("termination") == "non_finite"
             if term or trunc:
                 break
     finally:

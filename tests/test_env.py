@@ -70,15 +70,19 @@ def test_layout_and_info_contract(make_env):
     assert robot.torque_limits.shape == (6,) and robot.urdf_path.endswith(".urdf")
     # Reference is exact: the observation's q_ref equals the truth's.
     np.testing.assert_allclose(obs[layout["q_ref"]], info["q_ref"], atol=1e-6)
-    # Position noise has about the stated std.
-    errs = []
+    # Position noise has the stated std at every step: normalized by that step's std (the
+    # drift) and measured robustly (the 10-sigma outliers; each component is checked apart in
+    # test_env_physics.py), it is the unit Gaussian.
+    z = []
     for _ in range(400):
         obs, _, term, trunc, info = env.step(np.zeros(6))
-        errs.append(obs[layout["q"]] - info["q"])
+        z.append((obs[layout["q"]] - info["q"]) / info["noise_std"])
         if term or trunc:
             env.reset()
-    ratio = np.std(errs, axis=0) / info["noise_std"]
-    assert np.all((ratio > 0.6) & (ratio < 1.6))
+    z = np.ravel(z)
+    mad_std = 1.4826 * np.median(np.abs(z - np.median(z)))
+    assert mad_std == pytest.approx(1.0, rel=0.08)
+    assert abs(np.median(z)) < 0.1
 
 
 @pytest.mark.parametrize("robot,armature", [("puma560", True), ("puma560", False), ("ur5", None)])

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 import zipfile
 
@@ -114,8 +115,11 @@ def test_same_seed_same_metrics_and_seed_matters():
     assert a != c
     assert a["rmse_steady"] == "nan"  # a 0.2 s episode has no steady window (t >= 1 s)
     assert a["terminated"] is False and a["steps"] == 100
-    assert all(math.isfinite(v) for k, v in a.items()
-               if k not in ("rmse_steady", "terminated", "steps"))
+    # real values (a non-finite error would become the sentinel pi, which isfinite accepts)
+    assert 1e-4 < a["rmse"] <= a["max_abs_error"] < 0.05
+    assert a["rmse_transient"] == pytest.approx(a["rmse"], rel=0.5)
+    assert 0 < a["est_rmse_q"] < 0.01 and 0 < a["est_rmse_dq"] < 1.0
+    assert 0 < a["effort"] and 0 <= a["chattering"]
 
 
 @pytest.mark.slow
@@ -142,7 +146,10 @@ def test_trace_records_truth_estimate_torque_and_sliding_variable():
     assert tr.tau.shape == (steps, 6) and tr.q.shape == (steps + 1, 6)
     assert tr.q_hat is not None and tr.dq_hat is not None
     assert tr.s is not None and tr.s.shape == (steps, 6)
-    assert not np.allclose(tr.q_hat, tr.q)  # estimate from noisy data, not the truth
+    # the estimate is near the truth (noise std 1-3 mrad), yet not the truth itself
+    err = np.sqrt(np.mean((tr.q_hat - tr.q) ** 2))
+    assert 1e-5 < err < 3e-3
+    assert np.sqrt(np.mean((tr.dq_hat[50:] - tr.dq[50:]) ** 2)) < 0.5
     np.testing.assert_allclose(tr.t[1] - tr.t[0], 1 / 500)
 
 
@@ -161,8 +168,10 @@ def test_csv_has_exact_columns_and_json_has_no_nan(tmp_path):
     lines = (tmp_path / "r.csv").read_text().splitlines()
     assert lines[0] == ",".join(CSV_COLUMNS)
     write_json({"x": float("nan"), "y": [float("inf"), 1.0]}, tmp_path / "r.json")
-    assert "NaN" not in (tmp_path / "r.json").read_text()
-    assert not list(tmp_path.glob("*.tmp"))
+    text = (tmp_path / "r.json").read_text()
+    assert "NaN" not in text and "Infinity" not in text  # strict JSON
+    assert json.loads(text) == {"x": None, "y": [None, 1.0]}
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["r.csv", "r.json"]  # no temporary
 
 
 # ------------------------------------------------------------------ SB3 checkpoints
@@ -206,8 +215,11 @@ def test_sb3_checkpoint_loads_normalizes_and_evaluates(sb3_checkpoint):
         np.testing.assert_array_equal(a, a_direct)
     finally:
         env.close()
-    m, _ = run_task(EpisodeTask(str(sb3_checkpoint), "full", 0, SHORT))
-    assert math.isfinite(m["rmse"]) and m["steps"] >= 1
+    m, tr = run_task(EpisodeTask(str(sb3_checkpoint), "full", 0, SHORT, keep_trace=True))
+    assert m["steps"] >= 1
+    # the metric is the RMSE of the recorded error (not the sentinel of a non-finite one)
+    e = tr.q - tr.q_ref
+    assert m["rmse"] == pytest.approx(np.sqrt(np.mean(e**2)), rel=1e-9) and m["rmse"] < 1.0
 
 
 def test_missing_corrupt_and_statless_checkpoints(tmp_path, sb3_checkpoint):

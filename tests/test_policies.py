@@ -285,6 +285,7 @@ def test_defaults_also_track_the_ur5_through_the_ukf():
     env.close()
 
 
+@pytest.mark.slow  # end-to-end bench command
 def test_bench_policies_smoke(capsys):
     import json
 

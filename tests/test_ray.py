@@ -122,6 +122,7 @@ def test_train_seeds_are_checked_before_any_training(tmp_path, capsys):
 
 
 # ------------------------------------------------------------------ on the session's Ray
+@pytest.mark.slow  # starts the session's Ray (~10 s) and runs tasks on it
 def test_ray_pool_keeps_task_order_and_reports_progress(ray):
     tasks = [FakeEpisode("pd", "full", s) for s in range(7)]  # seed 7 would raise
     seen: list[tuple[int, int]] = []
@@ -134,6 +135,7 @@ def test_ray_pool_keeps_task_order_and_reports_progress(ray):
     assert ray.is_initialized()  # a Ray the pool did not start is left running
 
 
+@pytest.mark.slow  # starts the session's Ray (~10 s) and runs tasks on it
 def test_failed_task_is_retried_once_then_reported_with_its_seed(ray, tmp_path):
     log = tmp_path / "attempts.txt"
     tasks = [FakeEpisode("nn-ntsmc", "noise", s, str(log)) for s in (5, 7)]
@@ -145,6 +147,7 @@ def test_failed_task_is_retried_once_then_reported_with_its_seed(ray, tmp_path):
     assert run_jobs(_fails_once, [flaky], backend="ray") == [4]  # the retry succeeded
 
 
+@pytest.mark.slow  # starts the session's Ray (~10 s) and runs tasks on it
 def test_episode_that_raises_is_reported_with_policy_scenario_seed(ray, tmp_path):
     from ntsmc_gym.apps.evaluation.episodes import EpisodeTask, EvalSettings, run_tasks
 
@@ -155,6 +158,7 @@ def test_episode_that_raises_is_reported_with_policy_scenario_seed(ray, tmp_path
     assert "no_such_model.zip" in str(exc.value)
 
 
+@pytest.mark.slow  # starts the session's Ray (~10 s) and runs tasks on it
 def test_ctrl_c_cancels_the_outstanding_tasks(ray, tmp_path):
     tasks = [FakeEpisode("pd", "full", s, str(tmp_path)) for s in range(4)]
 
@@ -169,6 +173,7 @@ def test_ctrl_c_cancels_the_outstanding_tasks(ray, tmp_path):
     assert not list(tmp_path.glob("done_*"))  # no cancelled task ran to its end
 
 
+@pytest.mark.slow  # starts the session's Ray (~10 s) and runs tasks on it
 def test_population_search_on_ray_equals_local(ray):
     kw = dict(bounds=[(-1.0, 1.0)] * 3, budget=24, n_agents=6, seed=3, progress=False)
     local = population_search(_sphere, workers=1, **kw)
@@ -178,6 +183,7 @@ def test_population_search_on_ray_equals_local(ray):
     np.testing.assert_array_equal(remote.x, local.x)
 
 
+@pytest.mark.slow  # starts the session's Ray (~10 s) and runs tasks on it
 def test_compare_on_ray_matches_one_worker(ray, tmp_path, capsys):
     rows = {}
     for name, extra in (("serial", ["--workers", "1"]), ("ray", ["--backend", "ray"])):
@@ -195,6 +201,7 @@ def test_compare_on_ray_matches_one_worker(ray, tmp_path, capsys):
                 assert b[key] == a[key], key
 
 
+@pytest.mark.slow  # starts the session's Ray (~10 s) and runs tasks on it
 def test_tune_ukf_on_ray_writes_its_json(ray, tmp_path, capsys):
     out = tmp_path / "tuned.json"
     rc = main(["tune-ukf", "--budget", "8", "--episode-seconds", "0.2", "--episode-seeds", "0",
@@ -204,6 +211,7 @@ def test_tune_ukf_on_ray_writes_its_json(ray, tmp_path, capsys):
     assert "Q_diag" in data and data["nfev"] == 8
 
 
+@pytest.mark.slow  # starts the session's Ray (~10 s) and runs tasks on it
 def test_mcss_searcher_follows_the_optimizer_whatever_the_completion_order(ray):
     from ntsmc_gym.apps.ray_tune import MCSSSearcher
 
@@ -231,6 +239,7 @@ def test_mcss_searcher_follows_the_optimizer_whatever_the_completion_order(ray):
     assert [best_config["x"], best_config["y"]] == list(local.x)
 
 
+@pytest.mark.slow  # starts the session's Ray (~10 s) and runs tasks on it
 def test_ray_tune_experiment_with_the_mcss_searcher(ray, tmp_path):
     from ray import tune
 

@@ -194,6 +194,7 @@ def test_payload_in_zip_data_runs_nothing(residual_run, tmp_path):
         env.close()
 
 
+@pytest.mark.slow  # end-to-end evaluate command
 def test_evaluate_runs_no_payload_from_the_zip_data(residual_run, tmp_path):
     """The same through ``ntsmc-gym evaluate``: exit code 0 (loaded from plain fields) or 2
     (refused), the payload never runs."""

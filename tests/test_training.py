@@ -83,7 +83,8 @@ def test_best_model_and_its_stats_reproduce_the_recorded_evaluation(sac_run):
     out = Path(cfg.out)
     history = json.loads((out / "evaluations.json").read_text())
     assert history["timesteps"] == [100] and history["seeds"] == cfg.eval_seeds()
-    assert history["mean_ep_length"] == [50.0] and math.isfinite(history["mean_rmse"][0])
+    # a real RMSE (not the sentinel pi of a non-finite error): the PD base tracks for 0.1 s
+    assert history["mean_ep_length"] == [50.0] and 0 < history["mean_rmse"][0] < 0.5
     assert history["best"] == {"timesteps": 100, "mean_reward": history["mean_reward"][0],
                                "mean_rmse": history["mean_rmse"][0]}
     model = load_model(out / "best_model.zip", "sac", hyperparams=TINY_SAC)
@@ -100,6 +101,7 @@ def test_best_model_and_its_stats_reproduce_the_recorded_evaluation(sac_run):
     assert result.mean_rmse == pytest.approx(history["mean_rmse"][0], rel=1e-12)
 
 
+@pytest.mark.slow  # more training, then the commands
 def test_resume_export_and_commands(sac_run, tmp_path, capsys):
     from ntsmc_gym.apps.commands import export_baseline as export_cmd
     from ntsmc_gym.apps.evaluation import SB3Predictor

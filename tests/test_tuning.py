@@ -134,8 +134,27 @@ def test_nis_cost_path(episodes) -> None:
     # R 1000x too small: innovations look huge relative to S, NIS >> dim z
     bad = cost(THETA + np.array([0, 0, 0, 0, -3.0, -3.0]))
     assert 0 <= good < bad
-    runs = cost.runs(cost.factory(THETA))
-    assert good == pytest.approx(abs(np.mean([m["mean_nis"] for m in runs]) - 6))
+    # independent: the mean of yᵀ S⁻¹ y over every update, replayed through a fixed UKF whose
+    # diagonals are built here from the decision vector (groups: joints 0-2, 3-5)
+    for theta, value in ((THETA, good), (THETA + np.array([0, 0, 0, 0, -3.0, -3.0]), bad)):
+        assert value == pytest.approx(abs(_mean_nis_by_hand(episodes, theta) - 6.0), rel=1e-9)
+    assert bad > 50  # R 1000x too small: NIS far above dim z = 6
+
+
+def _mean_nis_by_hand(episodes, theta) -> float:
+    q_pos, q_vel, r = np.empty(6), np.empty(6), np.empty(6)
+    for group, (iq, iv, ir) in ((slice(0, 3), (0, 2, 4)), (slice(3, 6), (1, 3, 5))):
+        q_pos[group], q_vel[group], r[group] = 10.0 ** theta[[iq, iv, ir]]
+    values = []
+    for ep in episodes:
+        est = UKFObservation(T.ReplayEnv(ep), covariances="fixed",
+                             Q=np.concatenate([q_pos, q_vel]), R=r)
+        est.reset(seed=ep.seed)
+        for action in ep.actions:
+            est.step(action)
+            y, s = est.ukf.y, est.ukf.S
+            values.append(float(y @ np.linalg.solve(s, y)))
+    return float(np.mean(values))
 
 
 def test_diverged_run_gets_large_finite_cost(episodes) -> None:
@@ -248,6 +267,7 @@ def tuned_file(tmp_path_factory):
     return path
 
 
+@pytest.mark.slow  # end-to-end command
 def test_compare_estimators_command(tuned_file, tmp_path, capsys) -> None:
     out = tmp_path / "table.json"
     args = parse(compare_cmd, ["--tuned", str(tuned_file), "--seeds", "50",
@@ -301,9 +321,11 @@ def test_committed_tuned_file_loads_and_runs() -> None:
     # held-out seeds only in the evaluation: tuning seeds recorded in the file
     assert set(tc.seeds).isdisjoint(range(100, 110))
     env = make_env("puma560", "noise", str(path), episode_seconds=0.1)
-    obs, _ = env.reset(seed=0)
-    obs, *_ = env.step(np.zeros(6))
-    assert np.all(np.isfinite(obs))
+    obs, info = env.reset(seed=0)
+    for _ in range(20):
+        obs, *_, info = env.step(np.zeros(6))
+    # the tuned filter estimates the truth to about the noise level (1-3 mrad), not garbage
+    assert np.max(np.abs(obs[:6] - info["q"])) < 0.01
     assert isinstance(env, UKFObservation)
     np.testing.assert_allclose(np.diag(env.ukf.Q), tc.Q_diag)
     env.close()

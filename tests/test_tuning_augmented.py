@@ -67,6 +67,7 @@ def test_tuned_file_filter_kind_is_validated(tmp_path) -> None:
     env.close()
 
 
+@pytest.mark.slow  # a tuning run
 def test_tiny_augmented_tuning_improves_on_its_start_and_reproduces_its_cost(tmp_path) -> None:
     out = tmp_path / "aug.json"
     kw = dict(scenario="full", filter="augmented", budget=16, seeds=(1000,),

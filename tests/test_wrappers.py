@@ -213,9 +213,10 @@ def test_dummy_vec_env_and_auto_reset():
     dones_seen = 0
     for _ in range(25):  # 10 control steps per episode: crosses two auto-resets
         obs, _, dones, infos = vec.step(np.zeros((2, n), dtype=np.float32))
-        assert np.all(np.isfinite(obs))
         dones_seen += int(dones.sum())
         for i, (done, info) in enumerate(zip(dones, infos, strict=True)):
+            # the estimate is the filtered truth (nan_to_num would make any garbage finite)
+            assert np.max(np.abs(obs[i, :n] - info["q"])) < 5 * SIGMA or done
             if done:
                 assert info["terminal_observation"].shape == (5 * n,)
                 np.testing.assert_array_equal(obs[i, n:2 * n], 0.0)  # filter re-initialized
@@ -278,7 +279,8 @@ def test_recovers_from_numerical_failure(monkeypatch):
     monkeypatch.setattr(env.ukf, "predict", boom)
     obs, _, _, _, info = env.step(np.zeros(6))
     assert info["ukf"]["reinitialized"] and env.n_reinit == 1
-    assert np.all(np.isfinite(obs))
+    # re-initialized from the measurement: the estimate is the truth up to the noise
+    assert np.max(np.abs(obs[:6] - info["q"])) < 5 * SIGMA
     env.close()
 
 

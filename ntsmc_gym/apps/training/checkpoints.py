@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import json
 import os
+import pickle
 import re
 import zipfile
 from collections.abc import Mapping
@@ -249,6 +250,9 @@ def load_model(path: str | os.PathLike, algo: str, *, env: Any = None,
     except (KeyError, RuntimeError, AssertionError, TypeError) as exc:
         raise ValueError(f"could not load {algo} model {str(path)!r} "
                          f"({type(exc).__name__}: {exc})") from None
+    except (pickle.UnpicklingError, EOFError) as exc:  # a corrupt weights file (policy.pth)
+        raise ValueError(f"could not load {algo} model {str(path)!r}: a weights file in the "
+                         f"zip (policy.pth, ...) is corrupt ({type(exc).__name__})") from None
 
 
 def model_stats(path: str | os.PathLike) -> ObsStats:
