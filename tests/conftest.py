@@ -1,7 +1,16 @@
+import signal
+
 import gymnasium as gym
 import pytest
 
 import ntsmc_gym  # noqa: F401 - registers the env id
+
+# A runner that starts the suite in the background (`nohup ... &`, some CI agents) leaves
+# SIGINT ignored, and every child process inherits that: the Ctrl-C tests, which send SIGINT
+# the way a terminal does, would then test nothing but the runner. Restore Python's handler so
+# that children start with the default disposition, as under a terminal.
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 @pytest.fixture

@@ -753,3 +753,45 @@ def test_jitter_of_the_draw_is_folded_into_the_covariance():
     assert ukf.n_repairs == 1
     eps = 1e-12 * 0.5 * pts.scale  # first jitter tried: 1e-12 x mean |diag((n + lambda) P)|
     assert ukf.P[1, 1] == pytest.approx(eps / pts.scale, rel=1e-6, abs=0.0)
+
+
+# ---------------------------------------------------------------- update: failure paths
+def test_indefinite_innovation_covariance_names_update_and_S_and_leaves_the_state():
+    ukf = _scalar_ukf()
+    ukf.predict()
+    x0, P0 = ukf.x.copy(), ukf.P.copy()
+    ukf.set_noise("R", np.array([[-100.0]]), validate=False)  # S = 4 P - 100 < 0
+    with pytest.raises(FilterNumericalError) as exc:
+        ukf.update(np.array([0.3]))
+    assert (exc.value.step, exc.value.quantity) == ("update", "S")
+    assert str(exc.value).startswith("update: S ")
+    assert ukf.n_repairs == 0 and ukf.n_steps == 0
+    np.testing.assert_array_equal(ukf.x, x0)
+    np.testing.assert_array_equal(ukf.P, P0)
+
+
+def test_singular_innovation_covariance_is_jittered_to_the_noise_free_update():
+    # two noise-free measurements of the same state component: S = P00 [[1, 1], [1, 1]] is
+    # singular, the factorization needs jitter, and the update must measure x0 exactly
+    P = np.array([[0.5, 0.1], [0.1, 0.3]])
+    ukf = UnscentedKalmanFilter(lambda X, u: X, lambda X: X[:, [0, 0]],
+                                MerweScaledSigmaPoints(2), np.eye(2) * 1e-3, np.eye(2),
+                                np.zeros(2), P)
+    ukf.set_noise("R", np.zeros((2, 2)), validate=False)
+    ukf.update(np.array([0.2, 0.2]))
+    assert ukf.x[0] == pytest.approx(0.2, abs=1e-6)
+    assert ukf.x[1] == pytest.approx(0.1 / 0.5 * 0.2, abs=1e-6)  # P10 / P00 * innovation
+    assert abs(ukf.P[0, 0]) < 1e-6 * P[0, 0]
+    assert ukf.P[1, 1] == pytest.approx(0.3 - 0.1**2 / 0.5, abs=1e-6)
+
+
+def test_non_finite_measurement_without_checks_raises_on_the_posterior():
+    ukf = _scalar_ukf()
+    ukf.predict()
+    x0 = ukf.x.copy()
+    with pytest.raises(FilterNumericalError) as exc:
+        ukf.update(np.array([np.inf]), check=False)
+    assert str(exc.value) == "update: posterior is non-finite"
+    assert (exc.value.step, exc.value.quantity) == ("update", "posterior")
+    assert ukf.n_repairs == 0 and ukf.n_steps == 0
+    np.testing.assert_array_equal(ukf.x, x0)
