@@ -43,3 +43,31 @@ def ray_local():
     yield ray
     if started:
         ray.shutdown()
+
+
+@pytest.fixture(scope="session")
+def untrained_ppo_checkpoint(tmp_path_factory):
+    """Path of an untrained PPO ``model.zip`` (tiny network) on ``full`` with the adaptive UKF,
+    with its observation statistics beside it, made non-trivial by 20 zero-action steps.
+    Tests may add files beside it but must not change these two."""
+    import numpy as np
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    from ntsmc_gym.apps.training import make_env_fn
+    from ntsmc_gym.apps.training.obs_stats import save_obs_stats
+    from ntsmc_gym.apps.training.paths import obs_stats_path
+
+    d = tmp_path_factory.mktemp("ppo")
+    venv = VecNormalize(DummyVecEnv([make_env_fn({"scenario": "full", "episode_seconds": 0.1},
+                                                 "adaptive", 0)]))
+    venv.reset()
+    for _ in range(20):
+        venv.step(np.zeros((1, 6), dtype=np.float32))
+    model = PPO("MlpPolicy", venv, n_steps=16, batch_size=16, seed=0, device="cpu",
+                policy_kwargs={"net_arch": [8]})
+    path = d / "model.zip"
+    model.save(str(path))
+    save_obs_stats(venv, obs_stats_path(path))
+    venv.close()
+    return path

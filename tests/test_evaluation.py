@@ -175,28 +175,10 @@ def test_csv_has_exact_columns_and_json_has_no_nan(tmp_path):
 
 
 # ------------------------------------------------------------------ SB3 checkpoints
-@pytest.fixture(scope="module")
-def sb3_checkpoint(tmp_path_factory):
-    """An untrained PPO model + VecNormalize stats with non-trivial statistics."""
-    from stable_baselines3 import PPO
-    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
-
-    from ntsmc_gym.apps.training import make_env_fn
-    from ntsmc_gym.apps.training.obs_stats import save_obs_stats
-    from ntsmc_gym.apps.training.paths import obs_stats_path
-
-    d = tmp_path_factory.mktemp("ckpt")
-    venv = VecNormalize(DummyVecEnv([make_env_fn({"scenario": "full", "episode_seconds": 0.1},
-                                                 "adaptive", 0)]))
-    venv.reset()
-    for _ in range(20):
-        venv.step(np.zeros((1, 6), dtype=np.float32))
-    model = PPO("MlpPolicy", venv, n_steps=64, batch_size=32, seed=0, device="cpu")
-    path = d / "model.zip"
-    model.save(str(path))
-    save_obs_stats(venv, obs_stats_path(path))
-    venv.close()
-    return path
+@pytest.fixture
+def sb3_checkpoint(untrained_ppo_checkpoint):
+    """The shared untrained PPO checkpoint (conftest)."""
+    return untrained_ppo_checkpoint
 
 
 def test_sb3_checkpoint_loads_normalizes_and_evaluates(sb3_checkpoint):

@@ -175,27 +175,10 @@ def test_tune_ukf_file_contents(tmp_path, monkeypatch):
 
 
 # ------------------------------------------------------------------ damaged checkpoints
-@pytest.fixture(scope="module")
-def tiny_ppo(tmp_path_factory):
-    """An untrained PPO (tiny network) with its observation statistics."""
-    from stable_baselines3 import PPO
-    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
-
-    from ntsmc_gym.apps.training import make_env_fn
-    from ntsmc_gym.apps.training.obs_stats import save_obs_stats
-    from ntsmc_gym.apps.training.paths import obs_stats_path
-
-    d = tmp_path_factory.mktemp("ppo")
-    venv = VecNormalize(DummyVecEnv([make_env_fn({"scenario": "full", "episode_seconds": 0.1},
-                                                 "adaptive", 0)]))
-    venv.reset()
-    model = PPO("MlpPolicy", venv, n_steps=16, batch_size=16, seed=0, device="cpu",
-                policy_kwargs={"net_arch": [8]})
-    path = d / "model.zip"
-    model.save(str(path))
-    save_obs_stats(venv, obs_stats_path(path))
-    venv.close()
-    return path
+@pytest.fixture
+def tiny_ppo(untrained_ppo_checkpoint):
+    """The shared untrained PPO checkpoint (conftest)."""
+    return untrained_ppo_checkpoint
 
 
 def _variant(src, name: str, member: str | None = None, data: bytes | None = None,
