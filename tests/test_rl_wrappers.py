@@ -143,6 +143,27 @@ def test_action_repeat_and_tracking_reward():
         TrackingReward(inner, gamma=1.0)
 
 
+def test_tracking_reward_action_weight_penalizes_the_action():
+    """The effort term costs action_weight·mean(a²) on top of the error and Δa terms, moves
+    the termination reward with the worst step, and rejects negative weights."""
+    inner = make_env("puma560", "nominal", "adaptive", episode_seconds=SHORT)
+    env = TrackingReward(inner, error_scale=0.01, action_rate_weight=0.0, gamma=0.98,
+                         action_weight=2.0)
+    try:
+        env.reset(seed=1000)
+        a = np.array([0.5, -0.5, 0.0, 0.0, 1.0, 0.0], dtype=np.float32)
+        _, r, _, _, info = env.step(a)
+        e = np.asarray(info["q"]) - np.asarray(info["q_ref"])
+        expected = 1 - min(np.mean((e / 0.01) ** 2), 10.0) - 2.0 * np.mean(a.astype(float) ** 2)
+        assert r == pytest.approx(expected, abs=1e-12)
+        assert 2.0 * np.mean(a.astype(float) ** 2) == pytest.approx(0.5)
+    finally:
+        env.close()
+    assert env.termination_reward == pytest.approx(2 * (1 - 10 - 2.0) / 0.02)
+    with pytest.raises(ValueError, match="action_weight must be"):
+        TrackingReward(inner, action_weight=-0.1)
+
+
 def test_agent_predictor_reproduces_the_training_stack():
     """A (random) SAC policy driven through the wrapper stack and the same policy run by
     AgentPredictor on the plain observed env apply identical torques, bit for bit."""

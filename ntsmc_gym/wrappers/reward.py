@@ -5,13 +5,16 @@ at 3 mrad per joint), so a learner gains almost nothing by tracking better than 
 This wrapper replaces it, per (agent) step, by::
 
     r = 1 − min(mean((e / error_scale)²), error_clip) − action_rate_weight · mean((a − a_prev)²)
+          − action_weight · mean(a²)
 
 with ``e = q − q_ref`` the true joint error (rad) after the step, read from ``info["q"]`` /
 ``info["q_ref"]``, and ``a`` the action this wrapper is stepped with (``a_prev = 0`` after a
 reset). With ``error_scale = 0.01`` rad, 3 mrad costs 0.09 and 1 mrad 0.01: every mrad counts,
 and the quadratic term is smooth at zero (a good critic target). The Δa term discourages
-bang-bang chatter. On termination (a joint limit) the reward is ``termination_reward``,
-which may not exceed ``r_min / (1 − γ)``, the discounted value of surviving forever at the
+bang-bang chatter; the optional ``action_weight`` term (0 by default) is an effort cost on
+the action itself, graded even where the clipped error term is flat (an arm far off its
+reference). On termination (a joint limit) the reward is ``termination_reward``, which may
+not exceed ``r_min / (1 − γ)``, the discounted value of surviving forever at the
 worst per-step reward: surviving is never worse than terminating, so the agent is never
 tempted to end an episode early. The default is twice that bound, ``2 r_min / (1 − γ)``, so
 surviving is strictly better even for an arm far off its reference (where the clipped error
@@ -22,6 +25,8 @@ from), and the evaluation metrics do not depend on it.
 
 >>> TrackingReward.worst_step_reward(error_clip=10.0, action_rate_weight=0.05)
 -9.2
+>>> TrackingReward.worst_step_reward(error_clip=10.0, action_rate_weight=0.05, action_weight=1.0)
+-10.2
 """
 
 from __future__ import annotations
@@ -51,6 +56,7 @@ class TrackingReward(gym.Wrapper):
         env: an ``ArmTracking-v0`` stack whose ``info`` carries ``q`` and ``q_ref`` (rad).
         error_scale: rad. error_clip: bound of the error term (> 0).
         action_rate_weight: weight of ``mean(Δa²)`` (>= 0).
+        action_weight: weight of ``mean(a²)`` (>= 0; 0: no effort term).
         gamma: the learner's discount factor in (0, 1), for the default termination reward.
         termination_reward: reward of a terminating step (``None``: ``2 r_min / (1 − γ)``);
             must not exceed ``r_min / (1 − γ)``.
@@ -58,17 +64,18 @@ class TrackingReward(gym.Wrapper):
 
     def __init__(self, env: gym.Env, error_scale: float = 0.01, error_clip: float = 10.0,
                  action_rate_weight: float = 0.05, gamma: float = 0.98,
-                 termination_reward: float | None = None) -> None:
+                 termination_reward: float | None = None, action_weight: float = 0.0) -> None:
         super().__init__(env)
         self.error_scale = _positive("error_scale", error_scale)
         self.error_clip = _positive("error_clip", error_clip)
         self.action_rate_weight = _positive("action_rate_weight", action_rate_weight, True)
+        self.action_weight = _positive("action_weight", action_weight, True)
         if isinstance(gamma, bool) or not isinstance(gamma, int | float) or \
                 not 0 < gamma < 1:
             raise ValueError(f"gamma must be in (0, 1), got {gamma!r}")
         self.gamma = float(gamma)
-        bound = self.worst_step_reward(self.error_clip, self.action_rate_weight) / \
-            (1.0 - self.gamma)
+        bound = self.worst_step_reward(self.error_clip, self.action_rate_weight,
+                                       self.action_weight) / (1.0 - self.gamma)
         if termination_reward is None:
             termination_reward = 2.0 * bound
         if not isinstance(termination_reward, int | float) or \
@@ -79,9 +86,11 @@ class TrackingReward(gym.Wrapper):
         self._prev: np.ndarray | None = None
 
     @staticmethod
-    def worst_step_reward(error_clip: float, action_rate_weight: float) -> float:
-        """The lowest reward of a surviving step (actions in [-1, 1]: Δa² <= 4)."""
-        return round(1.0 - float(error_clip) - 4.0 * float(action_rate_weight), 12)
+    def worst_step_reward(error_clip: float, action_rate_weight: float,
+                          action_weight: float = 0.0) -> float:
+        """The lowest reward of a surviving step (actions in [-1, 1]: Δa² <= 4, a² <= 1)."""
+        return round(1.0 - float(error_clip) - 4.0 * float(action_rate_weight)
+                     - float(action_weight), 12)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         obs, info = self.env.reset(seed=seed, options=options)
@@ -97,6 +106,7 @@ class TrackingReward(gym.Wrapper):
             e = (np.asarray(info["q"], dtype=float) - np.asarray(info["q_ref"], dtype=float))
             prev = np.zeros_like(a) if self._prev is None else self._prev
             reward = (1.0 - min(float(np.mean((e / self.error_scale) ** 2)), self.error_clip)
-                      - self.action_rate_weight * float(np.mean((a - prev) ** 2)))
+                      - self.action_rate_weight * float(np.mean((a - prev) ** 2))
+                      - self.action_weight * float(np.mean(a ** 2)))
         self._prev = a
         return obs, float(reward), terminated, truncated, info

@@ -44,7 +44,7 @@ __all__ = ["AGENT_FORMAT", "AgentPredictor", "AgentSpec", "agent_path", "load_ag
            "save_agent_spec"]
 
 AGENT_FORMAT = "ntsmc-gym/agent"
-_REWARD_KEYS = ("error_scale", "error_clip", "action_rate_weight", "gamma",
+_REWARD_KEYS = ("error_scale", "error_clip", "action_rate_weight", "action_weight", "gamma",
                 "termination_reward")
 
 
