@@ -10,6 +10,10 @@ import math
 import os
 import re
 import shutil
+import signal
+import subprocess
+import sys
+import time
 import zipfile
 from pathlib import Path
 
@@ -346,3 +350,48 @@ def test_save_model_writes_statistics_beside_the_model(tmp_path):
         assert ObsStats.from_json(json.loads(obs_stats_path(path).read_text())).obs_dim == 30
     finally:
         venv.close()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_signal_saves_a_resumable_checkpoint(sig, tmp_path):
+    """Ctrl-C (SIGINT) or SIGTERM mid-run: exit 130 within 30 s, a checkpoint at the step
+    reached, the record says "interrupted" with its steps and wall time, and ``--resume``
+    from that checkpoint completes the run."""
+    out = tmp_path / "run"
+    exe = Path(sys.executable).with_name("ntsmc-gym")
+    cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "ntsmc_gym.apps.cli"]
+    args = ["train", "--algo", "ppo", "--scenario", "nominal", "--observer", "adaptive",
+            "--episode-seconds", "0.1", "--eval-freq", "0", "--checkpoint-freq", "0",
+            "--hyperparam", "n_steps=64", "--hyperparam", "batch_size=64",
+            "--hyperparam", "n_epochs=1", "--no-progress", "--out", str(out)]
+    proc = subprocess.Popen([*cmd, *args, "--timesteps", "1000000"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            start_new_session=True)
+    record = out / "train_config.json"
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and proc.poll() is None:
+        if record.is_file() and list((out / "tb").glob("*/events*")):
+            break
+        time.sleep(0.2)
+    time.sleep(3.0)  # some updates
+    assert proc.poll() is None, proc.stderr.read().decode()[-2000:]
+    os.kill(proc.pid, sig)
+    try:
+        _, err = proc.communicate(timeout=30)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        pytest.fail(f"train did not end within 30 s of {sig.name}")
+    assert proc.returncode == 130, err.decode()[-2000:]
+    assert "Traceback" not in err.decode()
+    data = json.loads(record.read_text())
+    steps = data["timesteps"]
+    assert data["status"] == "interrupted" and steps >= 64 and data["wall_time_s"] > 0
+    ckpt = out / "checkpoints" / f"step_{steps}.zip"
+    assert ckpt.is_file() and f"--resume {ckpt}" in err.decode()
+    done = subprocess.run([*cmd, *args, "--timesteps", str(steps + 64), "--resume", str(ckpt)],
+                          capture_output=True, timeout=300)
+    assert done.returncode == 0, done.stderr.decode()[-2000:]
+    final = json.loads(record.read_text())
+    assert final["status"] == "complete" and final["timesteps"] >= steps + 64
+    assert final["wall_time_s"] > data["wall_time_s"]

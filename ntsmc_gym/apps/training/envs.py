@@ -22,7 +22,9 @@ __all__ = ["EnvThunk", "close_vec_env", "make_env_fn", "make_vec_env"]
 class EnvThunk:
     """``make_env(robot, scenario, observer, **overrides)``, wrapped by the agent's training
     stack (``agent``: :class:`~.agent.AgentSpec` JSON text, or ``None``), Monitor-wrapped,
-    seeded; picklable (it crosses to SubprocVecEnv workers)."""
+    seeded; picklable (it crosses to SubprocVecEnv workers). With ``ignore_sigint`` the
+    worker process ignores SIGINT and SIGTERM: a Ctrl-C or ``kill`` of the process group
+    reaches the parent, which saves a checkpoint and closes the workers."""
 
     robot: str
     scenario: str
@@ -36,8 +38,9 @@ class EnvThunk:
     def __call__(self) -> gym.Env:
         from ntsmc_gym.rollout import make_env
 
-        if self.ignore_sigint:  # runs in the worker process
+        if self.ignore_sigint:  # runs in the worker process: the parent stops it
             signal.signal(signal.SIGINT, signal.SIG_IGN)
+            signal.signal(signal.SIGTERM, signal.SIG_IGN)
         env = make_env(self.robot, self.scenario, self.observer, **dict(self.overrides))
         if self.agent is not None:
             import json

@@ -19,15 +19,21 @@ Output directory (``train(config)``)::
     tb/                                             TensorBoard logs
     train_config.json                               command, configuration, steps, wall time
 
-On Ctrl-C the run saves a resumable checkpoint
-``checkpoints/step_<N>.zip``, records ``"status": "interrupted"`` and re-raises.
+On Ctrl-C, or SIGTERM (``kill``, ``timeout``, a batch scheduler; also the only way to stop a
+run started with SIGINT ignored, as ``nohup … &`` does), the run saves a resumable checkpoint
+``checkpoints/step_<N>.zip``, records ``"status": "interrupted"`` with its steps and wall time,
+and raises ``KeyboardInterrupt``.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
+import signal
 import sys
+import threading
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -178,6 +184,24 @@ def _new_model(cfg: TrainConfig, venv: Any, hp: dict[str, Any], out: Path) -> An
     return model
 
 
+@contextlib.contextmanager
+def _sigterm_as_interrupt() -> Iterator[None]:
+    """Within the block, SIGTERM raises ``KeyboardInterrupt`` (main thread only; elsewhere
+    signals cannot be handled and the block runs unchanged)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def interrupt(signum: int, frame: Any) -> None:
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
 def _previous_wall_time(out: Path) -> float:
     try:
         return float(json.loads((out / TRAIN_CONFIG).read_text()).get("wall_time_s", 0.0))
@@ -260,9 +284,10 @@ def train(cfg: TrainConfig, *, check: bool = True) -> TrainResult:
         callbacks, closable = make_callbacks(cfg, out, history, agent)
         t0 = time.perf_counter()
         try:
-            model.learn(total_timesteps=cfg.timesteps - int(model.num_timesteps),
-                        callback=callbacks, tb_log_name=cfg.algo,
-                        reset_num_timesteps=cfg.resume is None, progress_bar=False)
+            with _sigterm_as_interrupt():
+                model.learn(total_timesteps=cfg.timesteps - int(model.num_timesteps),
+                            callback=callbacks, tb_log_name=cfg.algo,
+                            reset_num_timesteps=cfg.resume is None, progress_bar=False)
         except KeyboardInterrupt:
             for c in closable:
                 c.close()
