@@ -16,9 +16,12 @@ MODULES = [
     "ntsmc_gym.wrappers.finite_difference",
     "ntsmc_gym.wrappers.ukf_observation",
     "ntsmc_gym.wrappers.augmented",
+    "ntsmc_gym.wrappers.reward",
+    "ntsmc_gym.wrappers.tracking",
     "ntsmc_gym.apps.jobs",
     "ntsmc_gym.apps.outputs",
     "ntsmc_gym.apps.evaluation.stats",
+    "ntsmc_gym.apps.evaluation.plots",
     "ntsmc_gym.apps.training.paths",
     "ntsmc_gym.apps.tuning.parameterization",
 ]

@@ -327,3 +327,36 @@ def test_findings_judge_separation_by_the_paired_ratio():
     unpaired = " ".join(findings(summary, ["ctc", "nn-ntsmc"], ["full"]))
     assert "ctc 1.30×" in paired and "not separated" not in paired
     assert "RMSE difference not separated" in unpaired  # the old rule would say otherwise
+
+
+def test_comparison_plots_give_every_policy_its_own_colour(tmp_path, monkeypatch):
+    """16 policies (the report's count) get 16 distinct bar colours and the same colour for a
+    policy in the bar chart and the Pareto plot; tab10's cycle repeated after ten."""
+    from ntsmc_gym.apps.evaluation import plots
+
+    figures = []
+
+    def keep(fig, path):
+        figures.append(fig)
+        return path
+
+    monkeypatch.setattr(plots, "_save", keep)
+    policies = [f"p{i}" for i in range(16)]
+    keys = [k for k, _, _ in plots.COMPARISON_METRICS] + ["chattering_norm"]
+    rows = [{"policy": p, "scenario": "full", **{k: 1.0 + i for k in keys}}
+            for i, p in enumerate(policies) for _ in range(2)]
+    plots.plot_comparison(rows, tmp_path / "c.png", policies, ["full"])
+    plots.plot_pareto(rows, tmp_path / "p.png", policies, ["full"])
+    bar_ax = figures[0].axes[0]
+    import matplotlib
+    from matplotlib.container import BarContainer
+
+    bar_colours = {c.get_label(): c.patches[0].get_facecolor() for c in bar_ax.containers
+                   if isinstance(c, BarContainer)}
+    assert set(bar_colours) == set(policies)
+    assert len(set(bar_colours.values())) == 16
+    pareto_colours = {c.get_label(): matplotlib.colors.to_rgba(c.lines[0].get_color())
+                      for c in figures[1].axes[0].containers}
+    assert set(pareto_colours) == set(policies)
+    for p in policies:
+        assert tuple(pareto_colours[p]) == tuple(bar_colours[p])

@@ -1,7 +1,8 @@
 """Plots (matplotlib, Agg backend, PNG): tracking, error, torques, estimation, comparison bars.
 
 Each function takes ``{label: EpisodeTrace}`` (one episode per policy) or a list of metric
-rows and writes one PNG atomically; it returns the path written.
+rows and writes one PNG atomically; it returns the path written. Policies keep one colour
+across all plots of a run (:func:`policy_colors`), distinct for up to 20 policies.
 """
 
 from __future__ import annotations
@@ -24,9 +25,34 @@ from ntsmc_gym.rollout import EpisodeTrace  # noqa: E402
 from .stats import summarize  # noqa: E402
 
 __all__ = ["plot_comparison", "plot_error", "plot_estimation", "plot_pareto", "plot_torques",
-           "plot_tracking", "save_gif"]
+           "plot_tracking", "policy_colors", "save_gif"]
 
 DPI = 80
+
+
+def policy_colors(labels: Sequence[str]) -> dict[str, tuple[float, float, float, float]]:
+    """One RGBA colour per label, all distinct: matplotlib's ``tab10`` for up to 10 labels
+    (its default cycle), ``tab20`` with the ten strong shades first and their light
+    counterparts after for up to 20, evenly spaced ``turbo`` colours beyond.
+
+    >>> c = policy_colors([f"p{i}" for i in range(16)])
+    >>> len(set(c.values())), c["p0"] == policy_colors(["p0"])["p0"]
+    (16, True)
+    """
+    n = len(labels)
+    if n <= 10:
+        palette = list(matplotlib.colormaps["tab10"].colors)
+    elif n <= 20:
+        tab20 = list(matplotlib.colormaps["tab20"].colors)
+        palette = tab20[0::2] + tab20[1::2]
+    else:
+        palette = [matplotlib.colormaps["turbo"](x) for x in np.linspace(0.05, 0.95, n)]
+    return {label: matplotlib.colors.to_rgba(palette[i]) for i, label in enumerate(labels)}
+
+
+def _line_style(i: int) -> str:
+    """Solid for the first ten series, dash-dot after (a second cue beside the colour)."""
+    return "-" if i < 10 else "-."
 
 
 def _save(fig, path: str | os.PathLike) -> Path:
@@ -57,9 +83,10 @@ def plot_tracking(traces: Mapping[str, EpisodeTrace], path: str | os.PathLike,
     first = next(iter(traces.values()))
     n = first.q.shape[1]
     fig, axes = _joint_axes(n, title)
+    colors = policy_colors(list(traces))
     for j, ax in enumerate(axes):
-        for label, tr in traces.items():
-            ax.plot(tr.t, tr.q[:, j], lw=1.0, label=label)
+        for i, (label, tr) in enumerate(traces.items()):
+            ax.plot(tr.t, tr.q[:, j], _line_style(i), lw=1.0, label=label, color=colors[label])
         ax.plot(first.t, first.q_ref[:, j], "k--", lw=1.0, label="reference")
         ax.set_ylabel(f"q{j + 1} (rad)")
     axes[0].legend(fontsize=7, ncol=3)
@@ -81,9 +108,10 @@ def plot_error(traces: Mapping[str, EpisodeTrace], path: str | os.PathLike,
             ax.set_ylabel(f"e{j + 1} (rad)")
         return _save(fig, path)
     fig, ax = plt.subplots(figsize=(10, 4))
-    for label, tr in traces.items():
-        ax.semilogy(tr.t, np.maximum(np.max(np.abs(tr.q - tr.q_ref), axis=1), 1e-7), lw=0.8,
-                    label=label)
+    colors = policy_colors(list(traces))
+    for i, (label, tr) in enumerate(traces.items()):
+        ax.semilogy(tr.t, np.maximum(np.max(np.abs(tr.q - tr.q_ref), axis=1), 1e-7),
+                    _line_style(i), lw=0.8, label=label, color=colors[label])
     if delta:
         ax.axhline(delta, color="grey", ls=":", lw=1.0, label=f"δ = {delta:g} rad")
     ax.set_xlabel("t (s)")
@@ -98,9 +126,11 @@ def plot_torques(traces: Mapping[str, EpisodeTrace], path: str | os.PathLike,
     first = next(iter(traces.values()))
     n = first.tau.shape[1]
     fig, axes = _joint_axes(n, title)
+    colors = policy_colors(list(traces))
     for j, ax in enumerate(axes):
-        for label, tr in traces.items():
-            ax.plot(tr.t[1:], tr.tau[:, j], lw=0.6, label=label)
+        for i, (label, tr) in enumerate(traces.items()):
+            ax.plot(tr.t[1:], tr.tau[:, j], _line_style(i), lw=0.6, label=label,
+                    color=colors[label])
         ax.set_ylabel(f"τ{j + 1} (N·m)")
     axes[0].legend(fontsize=7, ncol=3)
     return _save(fig, path)
@@ -111,12 +141,13 @@ def plot_estimation(traces: Mapping[str, EpisodeTrace], path: str | os.PathLike,
     """RMS over joints of q_hat - q (rad) and dq_hat - dq (rad/s) per policy."""
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(10, 5), sharex=True)
     fig.suptitle(title)
-    for label, tr in traces.items():
+    colors = policy_colors(list(traces))
+    for i, (label, tr) in enumerate(traces.items()):
+        style = dict(ls=_line_style(i), lw=0.7, label=label, color=colors[label])
         if tr.q_hat is not None:
-            a1.plot(tr.t, np.sqrt(np.mean((tr.q_hat - tr.q) ** 2, axis=1)), lw=0.7, label=label)
+            a1.plot(tr.t, np.sqrt(np.mean((tr.q_hat - tr.q) ** 2, axis=1)), **style)
         if tr.dq_hat is not None:
-            a2.plot(tr.t, np.sqrt(np.mean((tr.dq_hat - tr.dq) ** 2, axis=1)), lw=0.7,
-                    label=label)
+            a2.plot(tr.t, np.sqrt(np.mean((tr.dq_hat - tr.dq) ** 2, axis=1)), **style)
     a1.set_ylabel("RMS_j q error (rad)")
     a2.set_ylabel("RMS_j dq error (rad/s)")
     a2.set_xlabel("t (s)")
@@ -143,7 +174,7 @@ def plot_comparison(rows: Sequence[Mapping[str, Any]], path: str | os.PathLike,
     fig.suptitle(title)
     width = 0.8 / max(len(policies), 1)
     x = np.arange(len(scenarios))
-    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    colors = policy_colors(list(policies))
     for ax, (key, label, log) in zip(axes[:, 0], metrics, strict=True):
         for i, pol in enumerate(policies):
             means, stds = [], []
@@ -153,7 +184,7 @@ def plot_comparison(rows: Sequence[Mapping[str, Any]], path: str | os.PathLike,
                 means.append(m)
                 stds.append(s)
             ax.bar(x + (i - (len(policies) - 1) / 2) * width, means, width, yerr=stds,
-                   label=pol, color=colors[i % len(colors)], capsize=2)
+                   label=pol, color=colors[pol], capsize=2)
         ax.set_xticks(x)
         ax.set_xticklabels(scenarios)
         ax.set_ylabel(label)
@@ -174,7 +205,7 @@ def plot_pareto(rows: Sequence[Mapping[str, Any]], path: str | os.PathLike,
     fig, axes = plt.subplots(1, len(scenarios), figsize=(3.6 * len(scenarios) + 1, 3.6),
                              squeeze=False)
     fig.suptitle(title)
-    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    colors = policy_colors(list(policies))
     markers = "osD^v<>pX*"
     for ax, sc in zip(axes[0], scenarios, strict=True):
         for i, pol in enumerate(policies):
@@ -184,7 +215,7 @@ def plot_pareto(rows: Sequence[Mapping[str, Any]], path: str | os.PathLike,
             if not (np.isfinite(rm) and np.isfinite(cm)) or rm <= 0 or cm <= 0:
                 continue
             ax.errorbar(cm, rm, xerr=cs, yerr=rs, fmt=markers[i % len(markers)],
-                        color=colors[i % len(colors)], label=pol, capsize=2, ms=5)
+                        color=colors[pol], label=pol, capsize=2, ms=5)
         ax.set_xscale("log")
         ax.set_yscale("log")
         ax.set_title(sc, fontsize=9)
