@@ -1,4 +1,6 @@
 import signal
+import sys
+from pathlib import Path
 
 import gymnasium as gym
 import pytest
@@ -11,6 +13,14 @@ import ntsmc_gym  # noqa: F401 - registers the env id
 # that children start with the default disposition, as under a terminal.
 if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
     signal.signal(signal.SIGINT, signal.default_int_handler)
+
+
+@pytest.fixture
+def cli_command() -> list[str]:
+    """The ``ntsmc-gym`` command as a subprocess argv prefix (the venv's script, or ``python
+    -m`` when the package is not installed as a script)."""
+    exe = Path(sys.executable).with_name("ntsmc-gym")
+    return [str(exe)] if exe.exists() else [sys.executable, "-m", "ntsmc_gym.apps.cli"]
 
 
 @pytest.fixture

@@ -6,7 +6,6 @@ from __future__ import annotations
 import os
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -135,12 +134,11 @@ def test_run_jobs_ordered_and_first_error_propagates():
 # ------------------------------------------------------------------ Ctrl-C
 @pytest.mark.slow
 @pytest.mark.parametrize("delay", [3.0, 8.0])
-def test_ctrl_c_ends_compare_with_130_promptly(delay, tmp_path):
+def test_ctrl_c_ends_compare_with_130_promptly(delay, tmp_path, cli_command):
     """SIGINT to the whole process group (what a terminal's Ctrl-C does) while episodes run in
     two worker processes: exit 130 within 15 s, and either no output set or a complete one."""
     out = tmp_path / "cmp"
-    exe = Path(sys.executable).with_name("ntsmc-gym")
-    cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "ntsmc_gym.apps.cli"]
+    cmd = cli_command
     proc = subprocess.Popen([*cmd, "compare", "--policies", "pd,nn-ntsmc,ctc",
                              "--scenarios", "full,noise", "--episodes", "4", "--workers", "2",
                              "--out", str(out)],

@@ -12,7 +12,6 @@ import re
 import shutil
 import signal
 import subprocess
-import sys
 import time
 import zipfile
 from pathlib import Path
@@ -354,13 +353,12 @@ def test_save_model_writes_statistics_beside_the_model(tmp_path):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
-def test_signal_saves_a_resumable_checkpoint(sig, tmp_path):
+def test_signal_saves_a_resumable_checkpoint(sig, tmp_path, cli_command):
     """Ctrl-C (SIGINT) or SIGTERM mid-run: exit 130 within 30 s, a checkpoint at the step
     reached, the record says "interrupted" with its steps and wall time, and ``--resume``
     from that checkpoint completes the run."""
     out = tmp_path / "run"
-    exe = Path(sys.executable).with_name("ntsmc-gym")
-    cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "ntsmc_gym.apps.cli"]
+    cmd = cli_command
     args = ["train", "--algo", "ppo", "--scenario", "nominal", "--observer", "adaptive",
             "--episode-seconds", "0.1", "--eval-freq", "0", "--checkpoint-freq", "0",
             "--hyperparam", "n_steps=64", "--hyperparam", "batch_size=64",
