@@ -13,7 +13,14 @@ import pytest
 
 from ntsmc_gym.apps import jobs
 from ntsmc_gym.apps.cli import main
-from ntsmc_gym.apps.outputs import MARKER, OutputSet, atomic_write_json, check_output_path
+from ntsmc_gym.apps.outputs import (
+    MARKER,
+    STAGING_MARKER,
+    OutputSet,
+    atomic_write_json,
+    check_output_path,
+    is_output_set,
+)
 
 TINY = ["--episodes", "1", "--episode-seconds", "0.1"]
 
@@ -79,16 +86,69 @@ def test_check_output_path_kinds(tmp_path):
 
 
 # ------------------------------------------------------------------ output sets
+@pytest.mark.parametrize("decoy", ["results.json", MARKER])
+def test_a_results_json_or_forged_marker_does_not_make_a_directory_replaceable(
+        decoy, tmp_path, capsys):
+    """The data-loss bug: a directory holding a results.json (or a marker file that this
+    package did not write) beside a user's work was replaced whole."""
+    out = tmp_path / "P"
+    out.mkdir()
+    (out / decoy).write_text("{}")
+    (out / "thesis.tex").write_text("work")
+    rc = main(["evaluate", "--policy", "pd", "--observer", "fd", "--scenario", "nominal",
+               *TINY, "--out", str(out)])
+    assert rc == 2
+    assert "not empty" in capsys.readouterr().err
+    assert (out / "thesis.tex").read_text() == "work"
+    assert sorted(p.name for p in out.iterdir()) == sorted([decoy, "thesis.tex"])
+    assert [p.name for p in tmp_path.iterdir()] == ["P"]  # nothing left behind
+
+
+def test_marker_names_the_command_and_is_recognised(tmp_path):
+    out = tmp_path / "run"
+    with OutputSet(out, command="compare") as staging:
+        (staging / "a.txt").write_text("1")
+    import json
+    assert json.loads((out / MARKER).read_text())["command"] == "compare"
+    assert is_output_set(out)
+    (out / MARKER).write_text("an ntsmc-gym output set, replaced whole by each run\n")
+    assert is_output_set(out)  # sets written before the marker named the command
+    (out / MARKER).write_text('{"command": "compare"}')
+    assert not is_output_set(out)
+    with pytest.raises(ValueError, match="needs the name"):
+        OutputSet(tmp_path / "x", command="")
+
+
+def test_stale_staging_of_a_killed_run_is_removed_by_the_next_run(tmp_path):
+    out = tmp_path / "run"
+    dead = subprocess.Popen(["true"])
+    dead.wait()  # a pid that has ended
+    stale = tmp_path / ".run.staging-abc123"
+    stale.mkdir()
+    (stale / STAGING_MARKER).write_text(f'{{"pid": {dead.pid}}}')
+    (stale / "half.csv").write_text("x")
+    live = tmp_path / ".run.staging-live"  # a run still going (this process)
+    live.mkdir()
+    (live / STAGING_MARKER).write_text(f'{{"pid": {os.getpid()}}}')
+    foreign = tmp_path / ".run.staging-notours"  # no marker: never touched
+    foreign.mkdir()
+    with OutputSet(out, command="test") as staging:
+        (staging / "a.txt").write_text("1")
+    left = sorted(p.name for p in tmp_path.iterdir())
+    assert left == sorted(["run", ".run.staging-live", ".run.staging-notours"])
+    assert not (out / STAGING_MARKER).exists()
+
+
 def test_output_set_replaces_whole_and_discards_on_error(tmp_path):
     out = tmp_path / "run"
-    with OutputSet(out) as staging:
+    with OutputSet(out, command="test") as staging:
         (staging / "old.png").write_text("1")
     assert (out / "old.png").is_file() and (out / MARKER).is_file()
-    with pytest.raises(KeyboardInterrupt), OutputSet(out) as staging:
+    with pytest.raises(KeyboardInterrupt), OutputSet(out, command="test") as staging:
         (staging / "half.csv").write_text("2")
         raise KeyboardInterrupt
     assert sorted(p.name for p in out.iterdir()) == sorted([MARKER, "old.png"])
-    with OutputSet(out) as staging:
+    with OutputSet(out, command="test") as staging:
         (staging / "new.png").write_text("3")
     assert sorted(p.name for p in out.iterdir()) == sorted([MARKER, "new.png"])  # no stale
     assert [p.name for p in tmp_path.iterdir()] == ["run"]  # no staging left over
@@ -163,7 +223,7 @@ def test_ctrl_c_ends_compare_with_130_promptly(delay, tmp_path, cli_command):
 
 def test_output_set_has_the_usual_permissions(tmp_path):
     out = tmp_path / "perm"
-    with OutputSet(out) as staging:
+    with OutputSet(out, command="test") as staging:
         atomic_write_json(staging / "a.json", {"x": 1})
     mask = os.umask(0)
     os.umask(mask)

@@ -324,7 +324,7 @@ def main(argv: list[str] | None = None) -> int:
 
     try:  # check the targets before any work
         if args.out:
-            OutputSet(args.out)
+            OutputSet(args.out, command="bench optim --suite bbob")
         if args.save_runs:
             check_output_path(args.save_runs, kind="file")
     except ValueError as exc:

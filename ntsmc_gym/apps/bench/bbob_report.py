@@ -174,7 +174,7 @@ def write_outputs(out: str | Path, runs: Sequence[BBOBRun], config: dict,
     from ntsmc_gym.apps.outputs import OutputSet, atomic_write_json, atomic_write_text
 
     names = []
-    with OutputSet(out) as staging:
+    with OutputSet(out, command="bench optim --suite bbob") as staging:
         atomic_write_text(staging / "summary.md", summary_markdown(runs, config))
         atomic_write_text(staging / "runs.csv", _runs_csv(runs))
         buf = io.StringIO()

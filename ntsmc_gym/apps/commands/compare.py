@@ -65,7 +65,7 @@ def run(args: argparse.Namespace) -> int:
     settings = user_errors(EvalSettings, robot=args.robot, observer=args.observer,
                            episode_seconds=seconds, gains=args.gains,
                            **({"delta": args.delta} if args.delta else {}))
-    output = user_errors(OutputSet, args.out)  # the path is checked before any work
+    output = user_errors(OutputSet, args.out, command="compare")  # checks the path
     user_errors(check_inputs, args.policies, args.scenarios, args.seed, settings)
     compare_command(policies=args.policies, scenarios=args.scenarios, episodes=episodes,
                     seed=args.seed, out=output, settings=settings, workers=workers,

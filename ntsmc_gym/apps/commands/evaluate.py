@@ -52,7 +52,7 @@ def run(args: argparse.Namespace) -> int:
     settings = user_errors(EvalSettings, robot=args.robot, observer=args.observer,
                            episode_seconds=args.episode_seconds, gains=args.gains,
                            **({"delta": args.delta} if args.delta else {}))
-    output = user_errors(OutputSet, args.out)  # the path is checked before any work
+    output = user_errors(OutputSet, args.out, command="evaluate")  # checks the path
     user_errors(check_inputs, [args.policy], [args.scenario], args.seed, settings)
     evaluate_command(policy=args.policy, scenario=args.scenario, episodes=args.episodes,
                      seed=args.seed, out=output, settings=settings,

@@ -136,7 +136,7 @@ def evaluate_command(policy: str, scenario: str, episodes: int, seed: int,
     where the episodes run (:func:`~ntsmc_gym.apps.jobs.make_pool`)."""
     if check:
         check_inputs([policy], [scenario], seed, settings)
-    output = out if isinstance(out, OutputSet) else OutputSet(out)  # checks the path first
+    output = out if isinstance(out, OutputSet) else OutputSet(out, command="evaluate")
     label = describe_policy(policy)
     seeds = list(range(seed, seed + episodes))
     tasks = [EpisodeTask(policy, scenario, s, settings, keep_trace=(i == 0), label=label)
@@ -189,7 +189,7 @@ def compare_command(policies: Sequence[str], scenarios: Sequence[str], episodes:
     ``backend``/``address``: where the episodes run (:func:`~ntsmc_gym.apps.jobs.make_pool`)."""
     if check:
         check_inputs(policies, scenarios, seed, settings)
-    output = out if isinstance(out, OutputSet) else OutputSet(out)  # checks the path first
+    output = out if isinstance(out, OutputSet) else OutputSet(out, command="compare")
     labels = [describe_policy(p) for p in policies]
     seeds = list(range(seed, seed + episodes))
     tasks = [EpisodeTask(p, sc, s, settings, keep_trace=(i == 0), label=lab)
