@@ -15,6 +15,7 @@ ENV_ID = "ntsmc_gym/ArmTracking-v0"
 PACKAGE_DIR = Path(__file__).resolve().parent
 
 if ENV_ID not in registry:
-    register(id=ENV_ID, entry_point="ntsmc_gym.envs.arm_tracking:ArmTrackingEnv")
+    register(id=ENV_ID, entry_point="ntsmc_gym.envs.arm_tracking:ArmTrackingEnv",
+             vector_entry_point="ntsmc_gym.envs.vector:ArmTrackingVectorEnv")
 
 __all__ = ["ENV_ID", "PACKAGE_DIR", "__version__"]

@@ -157,25 +157,56 @@ class ArmTaskSpec:
 
 
 def _is_vec_env(env: Any) -> bool:
+    """An SB3 ``VecEnv`` (it has ``env_method``; Gymnasium's vector envs do not)."""
     return hasattr(env, "num_envs") and hasattr(env, "get_attr") and hasattr(env, "env_method")
 
 
-def task_spec(env: Any) -> ArmTaskSpec:
-    """The contract of ``env``: a Gymnasium env (any wrapper stack) or an SB3 ``VecEnv``.
+def _vector_spec(env: Any) -> Any:
+    """The ``task_spec`` of a Gymnasium ``VectorEnv``: the outermost one published along the
+    ``.env`` chain of vector wrappers (``ArmTrackingVectorEnv`` and observer wrappers publish
+    their own); else sub-env 0's of a ``SyncVectorEnv`` / ``AsyncVectorEnv`` (``get_attr``)."""
+    layer = env
+    for _ in range(64):  # a wrapper chain is short; no cycle can hang here
+        spec = layer.__dict__.get("task_spec") if hasattr(layer, "__dict__") else None
+        if spec is None:
+            spec = getattr(type(layer), "task_spec", None)
+            spec = getattr(layer, "task_spec", None) if isinstance(spec, property) else None
+        if isinstance(spec, ArmTaskSpec):
+            return spec
+        inner = getattr(layer, "env", None)
+        if inner is None or inner is layer:
+            break
+        layer = inner
+    if hasattr(layer, "get_attr"):
+        specs = layer.get_attr("task_spec")
+        return specs[0] if specs else None
+    return None
 
-    For a VecEnv the spec of sub-environment 0 is returned (all are assumed alike).
+
+def task_spec(env: Any) -> ArmTaskSpec:
+    """The contract of ``env``: a Gymnasium env (any wrapper stack), an SB3 ``VecEnv`` or a
+    Gymnasium ``VectorEnv`` (``ArmTrackingVectorEnv``, ``SyncVectorEnv``, ``AsyncVectorEnv``,
+    any vector-wrapper stack).
+
+    For a VecEnv or a Sync/Async VectorEnv the spec of sub-environment 0 is returned (all are
+    assumed alike).
 
     Raises:
         ValueError: ``env`` is not built on ``ntsmc_gym/ArmTracking-v0``.
     """
+    from gymnasium.vector import VectorEnv
+
     try:
         if _is_vec_env(env):
             spec = env.get_attr("task_spec", indices=[0])[0]
+        elif isinstance(env, VectorEnv):
+            spec = _vector_spec(env)
         else:
             spec = env.get_wrapper_attr("task_spec")
     except AttributeError:
         spec = None
     if not isinstance(spec, ArmTaskSpec):
         raise ValueError(f"{type(env).__name__} publishes no ArmTaskSpec (task_spec): expected "
-                         "ntsmc_gym/ArmTracking-v0, possibly wrapped, or a VecEnv of it")
+                         "ntsmc_gym/ArmTracking-v0, possibly wrapped, or a VecEnv or "
+                         "VectorEnv of it")
     return spec
