@@ -101,7 +101,9 @@ def tracking_layout(n: int) -> dict[str, slice]:
 
 
 class TrackingFeatures:
-    """The stateful feature map of :class:`TrackingObservation`, on raw estimator outputs.
+    """The stateful feature map of :class:`TrackingObservation`, on raw estimator outputs,
+    for a batch of episodes (:meth:`advance`; :meth:`reset` / :meth:`step` are one episode,
+    the batch of one).
 
     Args:
         layout: the input observation's layout (needs ``q, dq, q_ref, dq_ref, ddq_ref``).
@@ -127,45 +129,71 @@ class TrackingFeatures:
         self._in = {k: layout[k] for k in _NEEDED}
         self.layout = tracking_layout(self.n)
         self.dim = len(TRACKING_KEYS) * self.n
-        self._z = np.zeros(self.n)
-        self._action = np.zeros(self.n)
+        self._z = np.zeros((1, self.n))  # (B, n) leaky error integrals, rad·s
+        self._action = np.zeros((1, self.n))  # (B, n) last actions
 
-    def _features(self, obs: np.ndarray, integrate: bool) -> np.ndarray:
+    def _features(self, x: np.ndarray, integrate: np.ndarray) -> np.ndarray:
+        """Features (B, dim) float32 of observations ``x`` (B, d); rows of ``integrate``
+        advance their integral first."""
         c, lay = self.config, self.layout
-        x = np.asarray(obs, dtype=float).reshape(-1)
-        q, dq = x[self._in["q"]], x[self._in["dq"]]
-        q_ref, dq_ref, ddq_ref = (x[self._in[k]] for k in ("q_ref", "dq_ref", "ddq_ref"))
+        q, dq = x[:, self._in["q"]], x[:, self._in["dq"]]
+        q_ref, dq_ref, ddq_ref = (x[:, self._in[k]] for k in ("q_ref", "dq_ref", "ddq_ref"))
         e = q - q_ref
-        if integrate:
-            self._z = (1.0 - c.integral_leak * self.dt) * self._z + e * self.dt
-        out = np.empty(self.dim, dtype=float)
-        out[lay["e"]] = np.clip(e / c.e_scale, -c.clip, c.clip)
-        out[lay["de"]] = np.clip((dq - dq_ref) / c.de_scale, -c.clip, c.clip)
-        out[lay["sin_q"]], out[lay["cos_q"]] = np.sin(q), np.cos(q)
-        out[lay["dq"]] = dq / c.dq_scale
-        out[lay["q_ref"]] = q_ref
-        out[lay["dq_ref"]] = dq_ref / c.dq_scale
-        out[lay["ddq_ref"]] = ddq_ref / c.ddq_scale
-        out[lay["int_e"]] = np.clip(self._z / c.integral_scale, -c.clip, c.clip)
-        out[lay["action"]] = self._action
+        if integrate.any():
+            z = (1.0 - c.integral_leak * self.dt) * self._z + e * self.dt
+            self._z = np.where(integrate[:, None], z, self._z)
+        out = np.empty((x.shape[0], self.dim), dtype=float)
+        out[:, lay["e"]] = np.clip(e / c.e_scale, -c.clip, c.clip)
+        out[:, lay["de"]] = np.clip((dq - dq_ref) / c.de_scale, -c.clip, c.clip)
+        out[:, lay["sin_q"]], out[:, lay["cos_q"]] = np.sin(q), np.cos(q)
+        out[:, lay["dq"]] = dq / c.dq_scale
+        out[:, lay["q_ref"]] = q_ref
+        out[:, lay["dq_ref"]] = dq_ref / c.dq_scale
+        out[:, lay["ddq_ref"]] = ddq_ref / c.ddq_scale
+        out[:, lay["int_e"]] = np.clip(self._z / c.integral_scale, -c.clip, c.clip)
+        out[:, lay["action"]] = self._action
         out = out.astype(np.float32)
         if not np.all(np.isfinite(out)):
             np.nan_to_num(out, copy=False, nan=0.0, posinf=c.clip, neginf=-c.clip)
         return out
 
+    def advance(self, obs: np.ndarray, actions: np.ndarray | None,
+                start: np.ndarray) -> np.ndarray:
+        """Features (B, dim) of a batch: rows of ``start`` (B,) bool begin an episode
+        (integral and action zeroed, ``actions`` ignored there), the others had ``actions``
+        (B, n) sent during the last control period. The batch size may change only at a
+        step where every row starts."""
+        x = np.asarray(obs, dtype=float)
+        x = x.reshape(1, -1) if x.ndim == 1 else x
+        start = np.asarray(start, dtype=bool).reshape(-1)
+        B = x.shape[0]
+        if start.shape != (B,):
+            raise ValueError(f"start must have shape ({B},), got {start.shape}")
+        if self._z.shape[0] != B:
+            if not start.all():
+                raise ValueError(f"the batch changed from {self._z.shape[0]} to {B} rows "
+                                 "mid-episode")
+            self._z, self._action = np.zeros((B, self.n)), np.zeros((B, self.n))
+        if not start.all():
+            a = np.asarray(actions, dtype=float)
+            if a.shape != (B, self.n):
+                raise ValueError(f"action must have shape ({self.n},) per row, got {a.shape}")
+            self._action = np.where(start[:, None], 0.0, np.clip(a, -1.0, 1.0))
+        else:
+            self._action = np.zeros((B, self.n))
+        self._z = np.where(start[:, None], 0.0, self._z)
+        return self._features(x, ~start)
+
     def reset(self, obs: np.ndarray) -> np.ndarray:
         """Features of the first observation of an episode (integral and action zeroed)."""
-        self._z = np.zeros(self.n)
-        self._action = np.zeros(self.n)
-        return self._features(obs, integrate=False)
+        return self.advance(np.asarray(obs).reshape(1, -1), None, np.array([True]))[0]
 
     def step(self, obs: np.ndarray, action: np.ndarray) -> np.ndarray:
         """Features after one control period in which ``action`` (n,) was sent."""
         a = np.asarray(action, dtype=float).reshape(-1)
         if a.shape != (self.n,):
             raise ValueError(f"action must have shape ({self.n},), got {a.shape}")
-        self._action = np.clip(a, -1.0, 1.0)
-        return self._features(obs, integrate=True)
+        return self.advance(np.asarray(obs).reshape(1, -1), a[None], np.array([False]))[0]
 
 
 class TrackingObservation(gym.Wrapper, gym.utils.RecordConstructorArgs):

@@ -206,12 +206,18 @@ def load_agent_spec(path: str | os.PathLike) -> AgentSpec:
 
 
 class AgentPredictor:
-    """A trained agent on a plain observed env, behind SB3's ``predict`` (one env).
+    """A trained agent on a plain observed env, behind SB3's ``predict``: one observation
+    (d,) or a batch (B, d) of a vector env, per-row memory reset where ``episode_start``.
 
     Reproduces :meth:`AgentSpec.wrap_env`'s stack: on every call the features are advanced
-    with the new observation, every ``action_repeat`` calls the network is asked (observation
-    normalized by ``stats``, deterministic), and a residual agent adds its action to the base
-    controller's of this step.
+    with the new observation, every ``action_repeat`` calls of a row the network is asked for
+    that row (observation normalized by ``stats``, deterministic; the rows due are asked in
+    turn), and a residual agent adds its action to the base controller's of this step.
+
+    The network is asked one row at a time even in a batch: torch's float32 matrix products
+    round differently for a batch of B rows than for one (measured: 1e-8 to 1e-7 rad apart
+    after 0.4 s on ``full``), and an episode must not depend on the batch it ran in. The
+    features, the base controller and the environment stay batched.
 
     Args:
         model: the SB3 model. stats: its :class:`~.obs_stats.ObsStats` (or ``None``).
@@ -236,9 +242,8 @@ class AgentPredictor:
                              f"{expected}")
         self.base = spec.make_base(env)
         self.n = ts.n_joints
-        self._k = 0
-        self._agent = np.zeros(self.n, dtype=np.float32)
-        self._feat: np.ndarray | None = None
+        self._k = np.zeros(0, dtype=np.int64)  # (B,) calls since each row's episode start
+        self._agent = np.zeros((0, self.n), dtype=np.float32)  # (B, n) last network actions
 
     def predict(self, observation: np.ndarray, state: Any = None,
                 episode_start: np.ndarray | None = None,
@@ -246,23 +251,34 @@ class AgentPredictor:
         from ntsmc_gym.wrappers import residual_command
 
         obs = np.asarray(observation)
-        if obs.ndim != 1:
-            raise ValueError(f"AgentPredictor runs one env: observation of shape {obs.shape}")
-        start = self._feat is None or (episode_start is not None and
-                                       bool(np.asarray(episode_start).reshape(-1)[0]))
-        if start:
-            self._k = 0
-            self._agent = np.zeros(self.n, dtype=np.float32)
-            self._feat = self.features.reset(obs)
+        single = obs.ndim == 1
+        if obs.ndim not in (1, 2):
+            raise ValueError(f"observation must have shape (d,) or (B, d), got {obs.shape}")
+        x = obs.reshape(1, -1) if single else obs
+        B = x.shape[0]
+        if self._k.shape[0] != B:  # a new batch: every row starts
+            start = np.ones(B, dtype=bool)
+            self._k = np.zeros(B, dtype=np.int64)
+            self._agent = np.zeros((B, self.n), dtype=np.float32)
+        elif episode_start is None:
+            start = np.zeros(B, dtype=bool)
         else:
-            self._feat = self.features.step(obs, self._agent)
-        if self._k % self.spec.action_repeat == 0:
-            x = self._feat if self.stats is None else self.stats.normalize(self._feat)
-            a, _ = self.model.predict(x, deterministic=deterministic)
-            self._agent = np.asarray(a, dtype=np.float32).reshape(-1)
+            start = np.asarray(episode_start, dtype=bool).reshape(-1)
+            if start.shape != (B,):
+                raise ValueError(f"episode_start must have shape ({B},), got {start.shape}")
+        self._k[start] = 0
+        self._agent[start] = 0.0
+        feat = self.features.advance(x, self._agent, start)
+        due = self._k % self.spec.action_repeat == 0
+        for i in np.flatnonzero(due):  # one row per call: see the class doc
+            f = feat[i] if self.stats is None else self.stats.normalize(feat[i])
+            a, _ = self.model.predict(f, deterministic=deterministic)
+            self._agent[i] = np.asarray(a, dtype=np.float32).reshape(self.n)
         self._k += 1
         if self.base is None:
-            return self._agent.copy(), state
-        base, _ = self.base.predict(obs, state=None, episode_start=np.array([start]),
-                                    deterministic=True)
-        return residual_command(base, self._agent, self.spec.alpha), state
+            out = self._agent.copy()
+        else:
+            base, _ = self.base.predict(obs, state=None, episode_start=start,
+                                        deterministic=True)
+            out = residual_command(base, self._agent, self.spec.alpha).reshape(B, self.n)
+        return (out[0] if single else out), state
