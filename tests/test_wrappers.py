@@ -11,7 +11,6 @@ import numpy as np
 import pytest
 
 import ntsmc_gym  # noqa: F401  (registers the env id)
-from ntsmc_gym.filters import FilterNumericalError
 from ntsmc_gym.spec import task_spec
 from ntsmc_gym.wrappers import (
     AugmentedUKFObservation,
@@ -272,15 +271,16 @@ def test_measured_velocity_env():
 def test_recovers_from_numerical_failure(monkeypatch):
     env = UKFObservation(make_env(), "fixed")
     env.reset(seed=0)
-
-    def boom(u=None):
-        raise FilterNumericalError("predict", "fx(X, u)", "returned non-finite values")
-
-    monkeypatch.setattr(env.ukf, "predict", boom)
+    bank = env.core.bank  # the filter reports a failed step (a non-finite propagation)
+    monkeypatch.setattr(bank, "fx", lambda X, u: np.full_like(X, np.nan))
     obs, _, _, _, info = env.step(np.zeros(6))
     assert info["ukf"]["reinitialized"] and env.n_reinit == 1
     # re-initialized from the measurement: the estimate is the truth up to the noise
     assert np.max(np.abs(obs[:6] - info["q"])) < 5 * SIGMA
+    monkeypatch.undo()
+    obs, _, _, _, info = env.step(np.zeros(6))
+    assert not info["ukf"]["reinitialized"] and env.n_reinit == 1
+    assert np.all(np.isfinite(obs))
     env.close()
 
 

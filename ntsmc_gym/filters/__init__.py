@@ -14,6 +14,11 @@ scipy's LAPACK only).
   alternating; residual or classical innovation form; Huber-type NIS clip for outliers) and
   :class:`InnovationMatchingEstimator` (sliding-window covariance matching). Both keep Q/R
   positive definite (eigenvalue floor, or skip the update).
+* :class:`UKFBank` - ``B`` such filters with the leading measurement ``z = x[:m]`` stepped
+  together (one process-model call on all ``B (2L+1)`` points, batched factorizations,
+  per-filter failures reported as a mask instead of raised; row ``i`` of a bank equals a
+  bank of 1 bit for bit), with :class:`SageHusaBank` (the diagonal innovation-form
+  Sage-Husa R of the adaptive arm observer, per filter).
 
 Example::
 
@@ -24,17 +29,21 @@ Example::
         ukf.update(z)
 """
 
+from .bank import BankNoiseEstimator, SageHusaBank, UKFBank
 from .linalg import FilterNumericalError, chol_solve, cholesky_jitter, floor_eigenvalues
 from .noise import InnovationMatchingEstimator, SageHusaNoiseEstimator
 from .sigma_points import MerweScaledSigmaPoints
 from .ukf import NoiseEstimator, UnscentedKalmanFilter
 
 __all__ = [
+    "BankNoiseEstimator",
     "FilterNumericalError",
     "InnovationMatchingEstimator",
     "MerweScaledSigmaPoints",
     "NoiseEstimator",
+    "SageHusaBank",
     "SageHusaNoiseEstimator",
+    "UKFBank",
     "UnscentedKalmanFilter",
     "chol_solve",
     "cholesky_jitter",

@@ -27,6 +27,9 @@ last finite estimate of ``d`` (and of ``dq``), so it need not relearn a bias it 
 Observation ``[q_hat, dq_hat, q_ref, dq_ref, ddq_ref, tau_dist_hat]`` (``6n``, float32), key
 ``tau_dist_hat`` in N·m; ``info["ukf"]`` adds ``P_d`` (the variances of ``d``, (N·m)²).
 Controllers may cancel the estimate (``disturbance_feedforward``, :mod:`ntsmc_gym.policies`).
+
+The estimation is :class:`~ntsmc_gym.wrappers.ukf_core.AugmentedUKFCore` (batched); the class
+here is its one-episode shell (``make_vector_observer(venv, "augmented")`` the vector one).
 """
 
 from __future__ import annotations
@@ -36,9 +39,8 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from ntsmc_gym.spec import task_spec
-
-from .ukf_observation import UKFObservation, _positive
+from .ukf_core import AugmentedUKFCore
+from .ukf_observation import UKFObservation
 
 __all__ = ["AugmentedUKFObservation"]
 
@@ -88,61 +90,16 @@ class AugmentedUKFObservation(UKFObservation):
             self, covariances=covariances, Q=Q, R=R, disturbance_std=disturbance_std,
             state_noise_scale=state_noise_scale,
             initial_disturbance_std=initial_disturbance_std, **kwargs)
-        if not (isinstance(covariances, str) and covariances in ("adaptive", "fixed")):
-            raise ValueError(f"covariances must be 'adaptive' or 'fixed' for the augmented "
-                             f"filter (pass Q for a tuned (3n, 3n) process noise), got "
-                             f"{covariances!r}")
-        self.disturbance_std = _positive("disturbance_std", disturbance_std)
-        self.state_noise_scale = _positive("state_noise_scale", state_noise_scale)
-        self.initial_disturbance_std = _positive("initial_disturbance_std",
-                                                 initial_disturbance_std)
-        tau_max = np.asarray(task_spec(env).torque_limits, dtype=float)
+        self._init_core(env, AugmentedUKFCore, covariances=covariances, Q=Q, R=R,
+                        disturbance_std=disturbance_std, state_noise_scale=state_noise_scale,
+                        initial_disturbance_std=initial_disturbance_std, **kwargs)
+        core = self.core
+        self.disturbance_std = core.disturbance_std
+        self.state_noise_scale = core.state_noise_scale
+        self.initial_disturbance_std = core.initial_disturbance_std
         #: random-walk std of d per control step (N·m), (n,)
-        self.sigma_d = self.disturbance_std * tau_max
-        self._sigma_d0 = self.initial_disturbance_std * tau_max
-        super().__init__(env, covariances, Q, R, **kwargs)
-
-    # ------------------------------------------------------- UKFObservation hooks
-    def _extra_dim(self) -> int:
-        return self.n
-
-    def _default_Q(self, Qx: np.ndarray) -> np.ndarray:
-        n2 = 2 * self.n
-        Q = np.zeros((n2 + self.n, n2 + self.n))
-        Q[:n2, :n2] = self.state_noise_scale * Qx
-        Q[n2:, n2:] = np.diag(self.sigma_d**2)
-        return Q
+        self.sigma_d = core.sigma_d
 
     def _P0(self) -> np.ndarray:
-        n2 = 2 * self.n
-        P0 = np.zeros((n2 + self.n, n2 + self.n))
-        P0[:n2, :n2] = super()._P0()
-        P0[n2:, n2:] = np.diag(self._sigma_d0**2)
-        return P0
-
-    def _process_model(self) -> Any:
-        n, B = self.n, self.points.num_sigmas()
-        n2 = 2 * n
-        step = self.model.batch_stepper(B, self.control_dt)  # model.step, checked once
-        tb = np.empty((B, n))  # per-point torques tau + d_i (reused)
-
-        def fx(X: np.ndarray, tau: np.ndarray) -> np.ndarray:
-            if not X.flags.c_contiguous:  # the stepper reads rows of n contiguous entries
-                X = np.ascontiguousarray(X, dtype=float)
-            d = X[:, n2:]
-            np.add(d, tau, out=tb)
-            out = np.empty((B, n2 + n))  # a new array per call: the filter keeps it
-            step(X[:, :n], X[:, n:n2], tb, out[:, :n], out[:, n:n2])
-            out[:, n2:] = d
-            return out
-
-        return fx
-
-    def _estimate(self) -> tuple[np.ndarray, ...]:
-        x, n = self.ukf.x, self.n
-        return x[:n], x[n : 2 * n], x[2 * n :]
-
-    def _info(self, reinit: bool) -> dict[str, Any]:
-        info = super()._info(reinit)
-        info["P_d"] = info["P_diag"][2 * self.n :].copy()
-        return info
+        """Initial covariance of ``[q, dq, d]``, (3n, 3n)."""
+        return self.core.P0()

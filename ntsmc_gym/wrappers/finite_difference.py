@@ -1,13 +1,17 @@
-"""Finite-difference velocity estimate with a first-order low-pass (the simplest baseline)."""
+"""Finite-difference velocity estimate with a first-order low-pass (the simplest baseline).
+
+The estimation is :class:`~ntsmc_gym.wrappers.cores.FiniteDifferenceCore` (batched); this
+module is its one-episode shell (``make_vector_observer(venv, "fd")`` is the vector one).
+"""
 
 from __future__ import annotations
 
-import math
-
 import gymnasium as gym
-import numpy as np
+
+from ntsmc_gym.spec import task_spec
 
 from .base import EstimatorObservation
+from .cores import FiniteDifferenceCore
 
 __all__ = ["FiniteDifferenceObservation"]
 
@@ -40,27 +44,8 @@ class FiniteDifferenceObservation(EstimatorObservation):
 
     def __init__(self, env: gym.Env, cutoff_hz: float = 10.0) -> None:
         gym.utils.RecordConstructorArgs.__init__(self, cutoff_hz=cutoff_hz)
-        super().__init__(env)
-        if not (np.isfinite(cutoff_hz) and cutoff_hz > 0):
-            raise ValueError(f"cutoff_hz must be a positive finite number, got {cutoff_hz!r}")
-        self.cutoff_hz = float(cutoff_hz)
-        self.beta = float(1.0 - np.exp(-2.0 * np.pi * self.cutoff_hz * self.control_dt))
-        self._q_prev = np.zeros(self.n)
-        self._dq = np.zeros(self.n)
-
-    def _start(self, z: np.ndarray, info: dict) -> tuple[np.ndarray, np.ndarray]:
-        n = self.n
-        z = np.nan_to_num(z)
-        self._q_prev = z[:n].copy()
-        self._dq = np.zeros(n)
-        return self._q_prev, self._dq
-
-    def _advance(self, z: np.ndarray, tau: np.ndarray, info: dict
-                 ) -> tuple[np.ndarray, np.ndarray]:
-        n = self.n
-        if not math.isfinite(np.add.reduce(z)):  # z is a new array: finite, it is used as is
-            z = np.nan_to_num(z)
-        v = z[n:] if self.measures_velocity else (z[:n] - self._q_prev) / self.control_dt
-        self._dq = self._dq + self.beta * (v - self._dq)
-        self._q_prev = z[:n].copy()
-        return self._q_prev, self._dq
+        core = FiniteDifferenceCore(task_spec(env), 1, cutoff_hz=cutoff_hz)
+        super().__init__(env, core)
+        self.cutoff_hz = core.cutoff_hz
+        #: low-pass gain per control step, ``1 - exp(-2 pi cutoff_hz dt)``
+        self.beta = core.beta

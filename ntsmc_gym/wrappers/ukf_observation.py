@@ -42,32 +42,33 @@ channels), classical innovation form, Huber-type weight above the 99.9 % chi-squ
 quantile (the ``noise`` scenario has rare 10-sigma outliers), ``prior_count = 20`` (the
 initial guess counts as 20 samples, so the first innovations do not throw R around).
 
-Recovery: if a filter step raises :class:`~ntsmc_gym.filters.FilterNumericalError`
-(e.g. a diverging plant), the filter is re-initialized from the current measurement
-(velocity from the last finite estimate), ``info["ukf"]["reinitialized"]`` is ``True`` and
-:attr:`UKFObservation.n_reinit` counts it.
+Recovery: if a filter step fails numerically (an indefinite covariance, a non-finite
+propagation, e.g. a diverging plant), the filter is re-initialized from the current
+measurement (velocity from the last finite estimate), ``info["ukf"]["reinitialized"]`` is
+``True`` and :attr:`UKFObservation.n_reinit` counts it.
+
+The estimation is :class:`~ntsmc_gym.wrappers.ukf_core.UKFCore` /
+:class:`~ntsmc_gym.wrappers.ukf_core.OracleUKFCore` on a
+:class:`~ntsmc_gym.filters.UKFBank` (batched); the classes here are its one-episode shells
+(batch 1); ``make_vector_observer`` builds the vector ones. ``noise_estimator=`` (a custom
+single-filter :class:`~ntsmc_gym.filters.NoiseEstimator`) is the one option only the
+one-episode shells take: it is handed :attr:`UKFObservation.ukf`, the filter as one
+:class:`~ntsmc_gym.filters.UnscentedKalmanFilter`-like view.
 """
 
 from __future__ import annotations
 
-import math
 import os
-from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
-from ntsmc_gym.filters import (
-    FilterNumericalError,
-    MerweScaledSigmaPoints,
-    SageHusaNoiseEstimator,
-    UnscentedKalmanFilter,
-)
 from ntsmc_gym.spec import task_spec
 
 from .base import EstimatorObservation
-from .tuned import load_tuned_covariances
+from .covariances import arm_covariances, chi2_quantile, default_covariances
+from .ukf_core import OracleUKFCore, UKFCore
 
 __all__ = [
     "OracleUKFObservation",
@@ -76,88 +77,6 @@ __all__ = [
     "chi2_quantile",
     "default_covariances",
 ]
-
-
-def chi2_quantile(dof: int, p: float = 0.999) -> float:
-    """Wilson-Hilferty approximation of the chi-square ``p`` quantile (``p`` in {.99,.999})."""
-    z = {0.99: 2.3263, 0.999: 3.0902}[p]
-    a = 2.0 / (9.0 * dof)
-    return float(dof * (1.0 - a + z * np.sqrt(a)) ** 3)
-
-
-def arm_covariances(
-    model: Any,
-    torque_limits: np.ndarray,
-    q_home: np.ndarray,
-    control_dt: float,
-    *,
-    measure_velocity: bool = False,
-    torque_noise_fraction: float = 0.1,
-    position_std: float = 1e-3,
-    velocity_std: float = 0.03,
-    cross_terms: bool = True,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Default ``(Q (2n, 2n), R (n or 2n, n or 2n))`` from the nominal ``model``
-    (a :class:`~ntsmc_gym.dynamics.NominalModel`), torque limits (N·m), a representative
-    configuration (rad) and the control period (s); see the module doc for the reasoning.
-
-    ``Q`` is the discrete white-noise-acceleration block per joint,
-    ``sigma_a^2 [[dt^4/4, dt^3/2], [dt^3/2, dt^2]]`` in the state order ``[q, dq]``
-    (``cross_terms=False``: its diagonal only, the behaviour before the fix). ``R`` is
-    diagonal."""
-    for name, v in (("torque_noise_fraction", torque_noise_fraction),
-                    ("position_std", position_std), ("velocity_std", velocity_std),
-                    ("control_dt", control_dt)):
-        if not (np.isfinite(v) and v > 0):
-            raise ValueError(f"{name} must be a positive finite number, got {v!r}")
-    n = model.n
-    sig_tau = torque_noise_fraction * np.asarray(torque_limits, dtype=float)
-    Minv = np.linalg.inv(model.mass_matrix(np.asarray(q_home, dtype=float)))
-    var_a = np.diag(Minv @ np.diag(sig_tau**2) @ Minv.T)
-    dt = float(control_dt)
-    Q = np.diag(np.concatenate([0.25 * dt**4 * var_a, dt**2 * var_a]))
-    if cross_terms:
-        idx = np.arange(n)
-        Q[idx, n + idx] = Q[n + idx, idx] = 0.5 * dt**3 * var_a
-    r = [position_std**2] * n + ([velocity_std**2] * n if measure_velocity else [])
-    return Q, np.diag(r)
-
-
-def default_covariances(
-    env: gym.Env,
-    *,
-    torque_noise_fraction: float = 0.1,
-    position_std: float = 1e-3,
-    velocity_std: float = 0.03,
-    measure_velocity: bool | None = None,
-    cross_terms: bool = True,
-) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`arm_covariances` for an ``ArmTracking-v0`` env (at the robot's home pose)."""
-    spec = task_spec(env)
-    if measure_velocity is None:
-        measure_velocity = spec.measures_velocity
-    return arm_covariances(spec.nominal_model(), spec.torque_limits, spec.home, spec.control_dt,
-                           measure_velocity=measure_velocity,
-                           torque_noise_fraction=torque_noise_fraction,
-                           position_std=position_std, velocity_std=velocity_std,
-                           cross_terms=cross_terms)
-
-
-def _as_matrix(name: str, value: Any, dim: int) -> np.ndarray:
-    arr = np.asarray(value, dtype=float)
-    if arr.shape == (dim,):
-        arr = np.diag(arr)
-    if arr.shape != (dim, dim):
-        raise ValueError(f"{name} must have shape ({dim},) (diagonal) or ({dim}, {dim}), "
-                         f"got {arr.shape}")
-    return arr
-
-
-def _positive(name: str, v: Any) -> float:
-    if isinstance(v, bool) or not isinstance(v, int | float | np.floating) or not (
-            np.isfinite(v) and v > 0):
-        raise ValueError(f"{name} must be a positive finite number, got {v!r}")
-    return float(v)
 
 
 class UKFObservation(EstimatorObservation):
@@ -172,7 +91,8 @@ class UKFObservation(EstimatorObservation):
         P0_velocity_std: initial velocity std when velocities are not measured, rad/s.
         alpha, beta, kappa: sigma-point parameters.
         b: Sage-Husa fading factor (adaptive mode).
-        noise_estimator: custom estimator object (adaptive mode), replaces the default.
+        noise_estimator: custom single-filter estimator (adaptive mode), replaces the default
+            Sage-Husa; it adapts :attr:`ukf` (one-episode wrapper only).
         torque_noise_fraction, position_std, velocity_std: knobs of :func:`default_covariances`.
 
     Observation: ``[q_hat, dq_hat, q_ref, dq_ref, ddq_ref]``, float32, layout in
@@ -180,7 +100,9 @@ class UKFObservation(EstimatorObservation):
     ``nis`` (normalized innovation squared; NaN at reset, before the first update),
     ``reinitialized`` (bool).  The filter is re-initialized at every reset:
     ``x0 = [z_q, 0]`` (or ``[z_q, z_dq]`` with measured velocities), ``P0`` from
-    :attr:`_P0`, Q/R back to their initial values.
+    :attr:`_P0`, Q/R back to their initial values. :attr:`ukf` is the filter
+    (:class:`~ntsmc_gym.wrappers.filter_view.FilterRowView`: ``x``, ``P``, ``Q``, ``R``,
+    ``nis``, ``y``, ``S``, ...), :attr:`core` the batched core it runs with batch 1.
 
     >>> import gymnasium as gym, ntsmc_gym
     >>> env = UKFObservation(gym.make("ntsmc_gym/ArmTracking-v0", scenario="noise"), "adaptive")
@@ -216,140 +138,35 @@ class UKFObservation(EstimatorObservation):
             alpha=alpha, beta=beta, kappa=kappa, b=b, noise_estimator=noise_estimator,
             torque_noise_fraction=torque_noise_fraction, position_std=position_std,
             velocity_std=velocity_std)
-        super().__init__(env)
-        n = self.n
-        self.dim_x = 2 * n + self._extra_dim()
-        self.dim_z = 2 * n if self.measures_velocity else n
-        Qx, R0 = default_covariances(env, torque_noise_fraction=torque_noise_fraction,
-                                     position_std=position_std, velocity_std=velocity_std,
-                                     measure_velocity=self.measures_velocity)
-        self.tuned = None
-        if isinstance(covariances, str) and covariances in ("adaptive", "fixed"):
-            self.mode = covariances
-        elif isinstance(covariances, str | os.PathLike) and (
-            str(covariances).endswith(".json") or os.path.isfile(covariances)
-        ):
-            self.mode = "tuned"
-            self.tuned = load_tuned_covariances(covariances)
-            if self.tuned.Q_diag.size != 2 * n:
-                raise ValueError(f"{covariances}: Q_diag has {self.tuned.Q_diag.size} entries, "
-                                 f"this env needs {2 * n}")
-            if self.tuned.R_diag.size != self.dim_z:
-                raise ValueError(f"{covariances}: R_diag has {self.tuned.R_diag.size} entries, "
-                                 f"this env measures {self.dim_z} channels")
-            robot = self.task_spec.robot
-            if Path(str(self.tuned.robot)).stem != robot:
-                gym.logger.warn(f"covariances in {covariances} were tuned on robot "
-                                f"{self.tuned.robot!r}, this env uses {robot!r}")
-            Qx, R0 = np.diag(self.tuned.Q_diag), np.diag(self.tuned.R_diag)
-        else:
-            raise ValueError(f"covariances must be 'adaptive', 'fixed' or a JSON path, "
-                             f"got {covariances!r}")
-        self._Q0 = _as_matrix("Q", Q, self.dim_x) if Q is not None else self._default_Q(Qx)
-        self._R0 = _as_matrix("R", R, self.dim_z) if R is not None else R0
-        self._p0_vel = _positive("P0_velocity_std", P0_velocity_std)
-        estimator = None
-        if self.mode == "adaptive":
-            estimator = noise_estimator if noise_estimator is not None else (
-                SageHusaNoiseEstimator(b=b, adapt="R", method="innovation", diagonal=True,
-                                       nis_clip=chi2_quantile(self.dim_z), prior_count=20))
-        elif noise_estimator is not None:
-            raise ValueError("noise_estimator is only used with covariances='adaptive'")
-        self.model = self.task_spec.nominal_model()
-        self.points = MerweScaledSigmaPoints(self.dim_x, alpha, beta, kappa)
-        # z = the leading dim_z states (q, or [q, dq]): a linear measurement, whose unscented
-        # transform is exact, so the filter updates from (x, P) directly (H = [I 0])
-        H = np.eye(self.dim_z, self.dim_x)
-        self._fx = self._process_model()
-        # validates Q/R (ValueError naming them) once, at construction
-        self.ukf = UnscentedKalmanFilter(self._fx, None, self.points, self._Q0, self._R0,
-                                         np.zeros(self.dim_x), self._P0(),
-                                         noise_estimator=estimator, H=H)
-        self.n_reinit = 0
-        self._last_tail = np.zeros(self.dim_x - n)  # last finite [dq, extra state]
+        self._init_core(env, UKFCore, covariances=covariances, Q=Q, R=R,
+                        P0_velocity_std=P0_velocity_std, alpha=alpha, beta=beta, kappa=kappa,
+                        b=b, noise_estimator=noise_estimator,
+                        torque_noise_fraction=torque_noise_fraction,
+                        position_std=position_std, velocity_std=velocity_std)
 
-    # ------------------------------------------------------- subclass hooks
-    def _extra_dim(self) -> int:
-        """State entries after ``[q, dq]`` (0 here)."""
-        return 0
+    def _init_core(self, env: gym.Env, core_cls: type[UKFCore], **kwargs: Any) -> None:
+        """Build the batch-1 core and expose the filter's attributes on the wrapper."""
+        core = core_cls(task_spec(env), 1, **kwargs)
+        EstimatorObservation.__init__(self, env, core)
+        self.mode, self.tuned = core.mode, core.tuned
+        self.dim_x, self.dim_z = core.dim_x, core.dim_z
+        self.model, self.points = core.model, core.points
+        self._Q0, self._R0 = core.Q0, core.R0
+        #: the filter (row 0 of the core's bank, seen as one UKF)
+        self.ukf = core.view
 
-    def _default_Q(self, Qx: np.ndarray) -> np.ndarray:
-        """The process noise ``(L, L)`` from the ``[q, dq]`` block (default or tuned)."""
-        return Qx
+    @property
+    def n_reinit(self) -> int:
+        """Re-initializations after a numerical failure (over the wrapper's life)."""
+        return int(self.core.n_reinit[0])
 
-    def _process_model(self) -> Any:
-        """``fx(X, tau)``: the nominal model over one control period on the whole batch."""
-        n, B = self.n, self.points.num_sigmas()
-        step = self.model.batch_stepper(B, self.control_dt)  # model.step, checked once
-        tb = np.empty((B, n))  # per-point torques (reused buffer)
-
-        def fx(X: np.ndarray, tau: np.ndarray) -> np.ndarray:
-            if not X.flags.c_contiguous:  # the stepper reads rows of n contiguous entries
-                X = np.ascontiguousarray(X, dtype=float)
-            tb[:] = tau
-            out = np.empty((B, 2 * n))  # a new array per call: the filter keeps it
-            step(X[:, :n], X[:, n:], tb, out[:, :n], out[:, n:])
-            return out
-
-        return fx
-
-    def _estimate(self) -> tuple[np.ndarray, ...]:
-        """The published estimate ``(q_hat, dq_hat, *extras)`` from the filter state."""
-        x, n = self.ukf.x, self.n
-        return x[:n], x[n : 2 * n]
-
-    # ----------------------------------------------------------------- filter
     def _P0(self) -> np.ndarray:
-        n = self.n
-        rq = np.diag(self._R0)[:n]
-        rv = np.diag(self._R0)[n:] if self.measures_velocity else np.full(n, self._p0_vel**2)
-        return np.diag(np.concatenate([rq, rv]))
+        """Initial covariance of the ``[q, dq]`` block, (2n, 2n)."""
+        return UKFCore.P0(self.core)
 
-    def _x0(self, z: np.ndarray, tail: np.ndarray) -> np.ndarray:
-        """Initial mean from a measurement and ``tail`` (``[dq, extra state]`` fallback)."""
-        n = self.n
-        if self.measures_velocity:
-            return np.concatenate([z[:n], z[n:], tail[n:]])
-        return np.concatenate([z[:n], tail])
-
-    def _reinit(self, z: np.ndarray, tail: np.ndarray) -> None:
-        self.ukf.Q = self._Q0
-        self.ukf.R = self._R0
-        self.ukf.reset(self._x0(z, tail), self._P0())
-
-    def _info(self, reinit: bool) -> dict[str, Any]:
-        u = self.ukf
-        return {"P_diag": u.P.diagonal().copy(), "R": u.R.copy(), "Q": u.Q.copy(),
-                "nis": float(u.nis), "reinitialized": reinit}
-
-    def _before_update(self, info: dict) -> None:
-        """Hook for subclasses (the oracle sets R here)."""
-
-    def _start(self, z: np.ndarray, info: dict) -> tuple[np.ndarray, ...]:
-        z = np.nan_to_num(z)
-        self._reinit(z, np.zeros(self.dim_x - self.n))
-        self._before_update(info)
-        info["ukf"] = self._info(False)
-        self._last_tail = self.ukf.x[self.n:].copy()
-        return self._estimate()
-
-    def _advance(self, z: np.ndarray, tau: np.ndarray, info: dict) -> tuple[np.ndarray, ...]:
-        reinit = False
-        finite = math.isfinite(np.add.reduce(z) + np.add.reduce(tau))
-        try:
-            self.ukf.predict(tau if finite else np.zeros(self.n))
-            self._before_update(info)
-            if finite:
-                self.ukf.update(z, check=False)  # a finite float (m,): checked above
-        except FilterNumericalError:
-            reinit = True
-            self.n_reinit += 1
-            self._reinit(np.nan_to_num(z), self._last_tail)
-            self._before_update(info)
-        # the filter's state is finite here (its steps raise otherwise), keep it for recovery
-        self._last_tail = self.ukf.x[self.n:]
-        info["ukf"] = self._info(reinit)
-        return self._estimate()
+    def _fx(self, X: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        """The process model on the sigma points ``X`` (2L+1, L) under ``tau`` (n,)."""
+        return self.core.fx(X, np.reshape(np.asarray(tau, dtype=float), (1, -1)))
 
 
 class OracleUKFObservation(UKFObservation):
@@ -363,22 +180,4 @@ class OracleUKFObservation(UKFObservation):
 
     def __init__(self, env: gym.Env, **kwargs: Any) -> None:
         gym.utils.RecordConstructorArgs.__init__(self, **kwargs)
-        kwargs.setdefault("covariances", "fixed")
-        if kwargs["covariances"] != "fixed":
-            raise ValueError("OracleUKFObservation uses covariances='fixed' (R comes from info)")
-        super().__init__(env, **kwargs)
-
-    def _before_update(self, info: dict) -> None:
-        if "noise_std" not in info:
-            raise ValueError("OracleUKFObservation needs info['noise_std'] from the env")
-        var = [np.asarray(info["noise_std"], dtype=float) ** 2]
-        if self.measures_velocity:
-            var.append(np.asarray(info["velocity_noise_std"], dtype=float) ** 2)
-        r = np.maximum(np.concatenate(var), 1e-12)
-        if r.shape == (self.dim_z,) and math.isfinite(np.add.reduce(r)):
-            # finite variances >= 1e-12 on a diagonal: symmetric positive definite by
-            # construction, so the setter's per-step checks are skipped (its symmetrized copy
-            # of a diagonal matrix is the same matrix)
-            self.ukf.set_noise("R", np.diag(r), validate=False)
-        else:  # the validating setter, for its clear error
-            self.ukf.R = np.diag(r)
+        self._init_core(env, OracleUKFCore, **kwargs)
