@@ -43,9 +43,13 @@ __all__ = ["EpisodeTrace", "make_env", "make_vector_env", "rollout"]
 
 def make_env(robot: str = "puma560", scenario: str = "nominal",
              observer: str | os.PathLike = "none", *, render_mode: str | None = None,
-             **overrides: Any) -> gym.Env:
+             monitor: bool = False, **overrides: Any) -> gym.Env:
     """``make_observer(gym.make("ntsmc_gym/ArmTracking-v0", robot=..., scenario=..., **overrides),
     observer)``; ``overrides`` are fields of :class:`~ntsmc_gym.envs.ArmTrackingConfig`.
+
+    ``monitor=True`` puts SB3's ``Monitor`` directly on the env, under the observer, so that
+    ``stable_baselines3.common.evaluation.evaluate_policy`` reports the env's own episode
+    rewards and lengths (without it SB3 warns that they may have been changed by wrappers).
 
     Raises:
         ValueError: unknown robot, scenario, observer or option, or a bad value (named).
@@ -53,9 +57,15 @@ def make_env(robot: str = "puma560", scenario: str = "nominal",
     import ntsmc_gym
     from ntsmc_gym.wrappers import make_observer
 
+    if not isinstance(monitor, bool):
+        raise ValueError(f"monitor must be True or False, got {monitor!r}")
     env = gym.make(ntsmc_gym.ENV_ID, robot=robot, scenario=scenario, render_mode=render_mode,
                    **overrides)
     try:
+        if monitor:
+            from stable_baselines3.common.monitor import Monitor
+
+            env = Monitor(env)
         return make_observer(env, observer)
     except BaseException:
         env.close()

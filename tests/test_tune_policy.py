@@ -188,7 +188,6 @@ def test_tune_policy_command(tmp_path, capsys) -> None:
     (["--policy", "ctc", "--observer", "none"], "needs joint velocities"),
     (["--policy", "ctc", "--observer", "magic"], "unknown observer"),
     (["--policy", "ctc", "--scenario", "windy"], "unknown scenario"),
-    (["--policy", "ctc", "--budget", "3"], "budget=3"),
     (["--policy", "ctc", "--seeds", "1,1"], "distinct"),
 ])
 def test_tune_policy_command_rejects_bad_input_before_work(argv, message, tmp_path) -> None:
@@ -199,7 +198,8 @@ def test_tune_policy_command_rejects_bad_input_before_work(argv, message, tmp_pa
 
 
 @pytest.mark.parametrize("argv", [["--seeds", "1,x"], ["--seeds", "-3"], ["--workers", "0"],
-                                  ["--episode-seconds", "-1"], ["--method", "nelder-mead"]])
+                                  ["--episode-seconds", "-1"], ["--method", "nelder-mead"],
+                                  ["--budget", "3"]])
 def test_syntax_errors_exit_2(argv) -> None:
     with pytest.raises(SystemExit) as exc:
         parse(["--policy", "ctc", *argv])

@@ -226,7 +226,6 @@ def test_tune_ukf_command(tmp_path, capsys) -> None:
 
 
 @pytest.mark.parametrize("argv, message", [
-    (["--budget", "2"], "budget=2"),
     (["--scenario", "windy"], "unknown scenario"),
     (["--episode-seeds", "1", "1"], "distinct"),
     (["--robot", "nope"], "nope"),
@@ -241,7 +240,7 @@ def test_tune_ukf_command_rejects_bad_input_before_work(argv, message, tmp_path)
 
 @pytest.mark.parametrize("argv", [["--episode-seconds", "0"], ["--workers", "0"],
                                   ["--seed", "-1"], ["--episode-seeds", "1,x"],
-                                  ["--method", "nelder-mead"]])
+                                  ["--method", "nelder-mead"], ["--budget", "2"]])
 def test_tune_ukf_syntax_errors_exit_2(argv) -> None:
     with pytest.raises(SystemExit) as exc:
         parse(tune_cmd, argv)

@@ -10,9 +10,12 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import signal
 import sys
+import threading
 from collections.abc import Sequence
 from types import ModuleType
+from typing import NoReturn
 
 from ntsmc_gym.apps.commands import COMMANDS
 from ntsmc_gym.apps.errors import UserError
@@ -29,14 +32,24 @@ def _modules() -> list[ModuleType]:
     return modules
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with every error as ``ntsmc-gym: error: [SUBCOMMAND: ]...`` (exit 2), like
+    the commands' own errors."""
+
+    def error(self, message: str) -> NoReturn:
+        self.print_usage(sys.stderr)
+        command = self.prog.partition(" ")[2]
+        self.exit(2, f"ntsmc-gym: error: {command + ': ' if command else ''}{message}\n")
+
+
 def build_parser() -> tuple[argparse.ArgumentParser, dict[str, ModuleType]]:
     """The parser and ``{subcommand: module}``."""
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="ntsmc-gym",
         description="NN-NTSMC, classical controllers and SB3 baselines on a simulated 6-DOF arm "
                     "under hidden noise, disturbances and model errors.",
     )
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
     by_name = {}
     for module in _modules():
@@ -58,8 +71,20 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"ntsmc-gym: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print("\nntsmc-gym: interrupted", file=sys.stderr)
+        previous = _ignore_sigint()  # a second Ctrl-C while this prints is not a traceback
+        try:
+            print("\nntsmc-gym: interrupted", file=sys.stderr)
+        finally:
+            if previous is not None:
+                signal.signal(signal.SIGINT, previous)
         return 130
+
+
+def _ignore_sigint() -> object:
+    """Ignore SIGINT (main thread only); the previous handler, or ``None`` if unchanged."""
+    if threading.current_thread() is not threading.main_thread():
+        return None
+    return signal.signal(signal.SIGINT, signal.SIG_IGN) or signal.SIG_DFL
 
 
 if __name__ == "__main__":  # pragma: no cover

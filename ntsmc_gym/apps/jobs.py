@@ -21,6 +21,8 @@ import signal
 from collections.abc import Callable, Iterable
 from typing import Any, TypeVar
 
+from .signals import children_ignore_sigint, unblock_sigint
+
 __all__ = ["BACKENDS", "JobPool", "check_backend", "check_workers", "make_pool", "run_jobs"]
 
 #: the engines of :func:`make_pool`
@@ -38,7 +40,8 @@ def check_workers(workers: Any) -> int:
 
 
 def _init_worker() -> None:
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # started ignored (children_ignore_sigint)
+    unblock_sigint()
     # one thread per worker process, set before torch or BLAS are imported (importing torch
     # here would cost seconds per worker)
     for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
@@ -95,7 +98,8 @@ class JobPool:
             return results
         if self._pool is None:
             ctx = multiprocessing.get_context("spawn")
-            self._pool = ctx.Pool(self.workers, initializer=_init_worker)
+            with children_ignore_sigint():  # no traceback from a worker's start-up
+                self._pool = ctx.Pool(self.workers, initializer=_init_worker)
         try:
             for res in self._pool.imap(fn, tasks, chunksize=1):
                 results.append(res)

@@ -13,10 +13,10 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-import pybullet as pb
 from gymnasium import spaces
 
 from ntsmc_gym.dynamics import NominalModel
+from ntsmc_gym.envs._pybullet import pb
 from ntsmc_gym.envs.disturbances import JointDisturbance
 from ntsmc_gym.envs.noise import MeasurementNoise
 from ntsmc_gym.envs.plant import ArmPlant
@@ -196,7 +196,7 @@ class ArmTrackingEnv(gym.Env):
 
     def _fill_control_block(self, k0: int) -> None:
         times = (k0 + np.arange(self._BLOCK)) * self.control_dt
-        self._ref = sample_reference(self._reference, times)
+        self._ref = sample_reference(self._reference, times, self.n_joints)
         self._q_ref, self._dq_ref = self._ref[0], self._ref[1]
         # The observation's reference part, (BLOCK, 3n) float32, copied in one assignment.
         self._obs_ref = np.concatenate(self._ref, axis=1).astype(np.float32)

@@ -32,9 +32,9 @@ import xml.etree.ElementTree as ET
 
 import numpy as np
 import pinocchio as pin
-import pybullet as pb
 from scipy.linalg import lapack
 
+from ntsmc_gym.envs._pybullet import pb
 from ntsmc_gym.robots import RobotSpec
 
 __all__ = ["ArmPlant", "coulomb_impulse", "true_plant_urdf"]

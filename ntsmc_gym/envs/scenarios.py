@@ -77,6 +77,8 @@ SCENARIOS: dict[str, dict] = {
 
 #: At most this many physics steps per control step (memory of the precomputed blocks).
 MAX_SUBSTEPS = 1000
+#: Longest episode, s (11.6 days; its step count stays an exact integer at any control rate).
+MAX_EPISODE_SECONDS = 1e6
 
 
 @documented
@@ -142,8 +144,8 @@ class ArmTrackingConfig:
         500, "Hz", "control rate (the action is held over a control period)",
         number(1, 100_000, integer=True))
     episode_seconds: float = knob(
-        4.0, "s", "episode length (at least one control period)",
-        number(0.0, None, lo_open=True))
+        4.0, "s", f"episode length (at least one control period, at most "
+        f"{MAX_EPISODE_SECONDS:g} s)", number(0.0, MAX_EPISODE_SECONDS, lo_open=True))
     measure_velocity: bool = knob(
         False, "-", "also measure joint velocities (noisy)", flag())
     scenario: str = knob(

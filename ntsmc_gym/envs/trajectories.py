@@ -72,15 +72,51 @@ class MinJerkReference:
         return tuple(np.array([o[i] for o in out]) for i in range(3))
 
 
+_PARTS = ("q_d", "dq_d", "ddq_d")
+
+
+def _reference_error(t: float, n: int, what: str) -> ValueError:
+    return ValueError(f"trajectory: the reference callable returned {what} at t={t:g} s; "
+                      f"expected (q_d, dq_d, ddq_d), three arrays of {n} finite numbers (rad, "
+                      "rad/s, rad/s²)")
+
+
+def _checked_point(value: object, t: float, n: int) -> tuple[np.ndarray, ...]:
+    """One callable's output at ``t`` as three (n,) float arrays; ``ValueError`` naming the
+    ``trajectory`` knob, the time and what is wrong."""
+    if isinstance(value, str | bytes) or not hasattr(value, "__len__") or len(value) != 3:
+        raise _reference_error(t, n, f"{type(value).__name__} {value!r:.80}")
+    out = []
+    for part, v in zip(_PARTS, value, strict=True):
+        try:
+            arr = np.asarray(v, dtype=float)
+        except (TypeError, ValueError, OverflowError):
+            raise _reference_error(t, n, f"{part} = {v!r:.80}, not numbers") from None
+        if arr.shape != (n,):
+            raise _reference_error(t, n, f"{part} of shape {arr.shape}")
+        if not np.all(np.isfinite(arr)):
+            raise _reference_error(t, n, f"a non-finite {part} = {arr.tolist()}")
+        out.append(arr)
+    return tuple(out)
+
+
 def sample_reference(
-    reference: Reference, times: np.ndarray
+    reference: Reference, times: np.ndarray, n: int | None = None
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Evaluate any reference on a block of times: (k,) -> (q_d, dq_d, ddq_d), each (k, n)."""
+    """Evaluate any reference on a block of times: (k,) -> (q_d, dq_d, ddq_d), each (k, n).
+
+    With ``n`` (the joint count) a user callable's every output is checked: three arrays of
+    shape (n,), finite (``ValueError`` naming the ``trajectory`` knob and the time).
+    """
     if hasattr(reference, "sample"):
         return reference.sample(times)
     out = []
     for t in np.asarray(times, dtype=float):
-        q, dq, ddq = reference(float(t))
+        value = reference(float(t))
+        if n is not None:
+            out.append(_checked_point(value, float(t), n))
+            continue
+        q, dq, ddq = value
         out.append((np.asarray(q, dtype=float), np.asarray(dq, dtype=float),
                     np.asarray(ddq, dtype=float)))
     return tuple(np.array([o[i] for o in out]) for i in range(3))

@@ -43,10 +43,10 @@ from typing import Any
 
 import numpy as np
 import pinocchio as pin
-import pybullet as pb
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
+from ntsmc_gym.envs._pybullet import pb
 from ntsmc_gym.envs.arm_tracking import ArmTrackingEnv
 from ntsmc_gym.envs.scenarios import ArmTrackingConfig
 from ntsmc_gym.spec import APPLIED_TORQUE_KEY, ArmTaskSpec

@@ -28,7 +28,8 @@ import numpy as np
 
 from ntsmc_gym.spec import ArmTaskSpec, task_spec
 
-__all__ = ["DISTURBANCE_KEY", "ControllerPolicy", "per_joint", "resolve_feedforward", "sig"]
+__all__ = ["DISTURBANCE_KEY", "ControllerPolicy", "check_config_types", "per_joint",
+           "resolve_feedforward", "sig"]
 
 #: observation key of the estimated joint-torque disturbance (N·m, n entries)
 DISTURBANCE_KEY = "tau_dist_hat"
@@ -56,10 +57,38 @@ def sig(x: np.ndarray, a: float) -> np.ndarray:
     return np.sign(x) * np.abs(x) ** a
 
 
+def _real(v: Any) -> bool:
+    if isinstance(v, np.ndarray) and v.ndim == 0:
+        v = v.item()
+    return isinstance(v, int | float | np.integer | np.floating) and not isinstance(
+        v, bool | np.bool_)
+
+
+def check_config_types(config: Any) -> None:
+    """Each numeric field of a policy config holds a number (or, for a per-joint gain, a
+    sequence of numbers; ``None`` where the field allows it); ``ValueError`` naming the field
+    otherwise. The laws check the values, and the integer, string and bool fields."""
+    for f in dataclasses.fields(config):
+        v, kind = getattr(config, f.name), str(f.type)
+        if "float" not in kind or (v is None and "None" in kind) or _real(v):
+            continue
+        per_joint_ok = "tuple" in kind
+        if per_joint_ok and isinstance(v, list | tuple | np.ndarray) and np.ndim(v) == 1 \
+                and len(v) > 0 and all(_real(x) for x in v):
+            continue
+        need = "a number or one number per joint" if per_joint_ok else "a number"
+        raise ValueError(f"{f.name} must be {need}{' or None' if 'None' in kind else ''}, "
+                         f"got {v!r}")
+
+
 def per_joint(name: str, value: Any, n: int, *, positive: bool = True,
               allow_zero: bool = False) -> np.ndarray:
     """Broadcast a scalar or per-joint gain to shape (n,), validating it (ValueError names it)."""
-    arr = np.asarray(value, dtype=float)
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError, OverflowError):
+        raise ValueError(f"{name} must be a number or {n} numbers (one per joint), got "
+                         f"{value!r}") from None
     if arr.ndim > 1 or (arr.ndim == 1 and arr.shape != (n,)):
         raise ValueError(f"{name} must be a scalar or have shape ({n},), got shape {arr.shape}")
     arr = np.broadcast_to(arr, (n,)).astype(float)
@@ -121,6 +150,7 @@ class ControllerPolicy:
         self._checked_shape: tuple[int, ...] | None = None
         sl = self._slices
         self._slice_tuple = (sl["q"], sl.get("dq"), sl["q_ref"], sl["dq_ref"], sl["ddq_ref"])
+        check_config_types(self.config)
         self._setup()
 
     # ------------------------------------------------------------------ construction

@@ -38,6 +38,9 @@ __all__ = ["INPUT_FORMS", "NNNTSMCConfig", "NNNTSMCPolicy"]
 
 #: accepted values of ``NNNTSMCConfig.inputs``
 INPUT_FORMS = ("error", "reference", "state", "error+reference")
+#: most Gaussian centres per input (``n_centres``, ``z_centres``): the basis holds
+#: ``n_centres²`` error features per joint, the memory and cost of every step
+MAX_CENTRES = 100
 
 
 @dataclass(frozen=True)
@@ -175,6 +178,8 @@ class NNNTSMCPolicy(ControllerPolicy):
             v = getattr(c, name)
             if isinstance(v, bool) or not isinstance(v, int | np.integer) or v < 2:
                 raise ValueError(f"{name} must be an integer >= 2, got {v!r}")
+            if v > MAX_CENTRES:  # n_centres² basis functions per joint and env
+                raise ValueError(f"{name} must be at most {MAX_CENTRES}, got {v!r}")
         if c.noise_ref is not None and not (np.isfinite(c.noise_ref) and c.noise_ref > 0):
             raise ValueError(f"noise_ref must be None or > 0, got {c.noise_ref!r}")
         for name in ("e_range", "de_range", "dq_range", "ddq_range", "width", "gain", "w_max",

@@ -34,7 +34,7 @@ import numpy as np
 
 from ntsmc_gym.atomic import atomic_write_text
 
-__all__ = ["FILTER_KINDS", "TunedCovariances", "load_tuned_covariances",
+__all__ = ["FILTER_KINDS", "VARIANCE_RANGE", "TunedCovariances", "load_tuned_covariances",
            "save_tuned_covariances"]
 
 _REQUIRED = ("Q_diag", "R_diag", "scenario", "cost", "seeds", "robot")
@@ -73,16 +73,30 @@ class TunedCovariances:
         }
 
 
+#: range of every variance of a tuned file, in its own units (rad², (rad/s)², (N·m)²): far
+#: outside the tuner's search boxes either way, and inside what the filter's Cholesky
+#: factorization and its sigma points resolve in double precision
+VARIANCE_RANGE = (1e-20, 1e6)
+
+
 def _diag(name: str, value: Any, where: str) -> np.ndarray:
-    try:
-        arr = np.asarray(value, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{where}: {name} must be a list of numbers ({exc})") from None
-    if arr.ndim != 1 or arr.size == 0:
-        raise ValueError(f"{where}: {name} must be a non-empty list, got shape {arr.shape}")
-    if not np.all(np.isfinite(arr)) or np.any(arr <= 0):
-        raise ValueError(f"{where}: {name} entries must be finite and > 0, got {arr.tolist()}")
-    return arr
+    def number(v: Any) -> bool:
+        return isinstance(v, int | float) and not isinstance(v, bool)
+
+    if not isinstance(value, list | tuple) or not value or not all(map(number, value)):
+        raise ValueError(f"{where}: {name} must be a non-empty list of numbers, got "
+                         f"{_cut(value)}")
+    lo, hi = VARIANCE_RANGE
+    for i, v in enumerate(value):
+        if not lo <= v <= hi:  # exact for any int; NaN fails
+            raise ValueError(f"{where}: {name} entries must be finite numbers from {lo:g} to "
+                             f"{hi:g} (variances), got {name}[{i}] = {_cut(v)}")
+    return np.array(value, dtype=float)
+
+
+def _cut(value: Any, limit: int = 80) -> str:
+    r = repr(value)
+    return r if len(r) <= limit else r[:limit - 3] + "..."
 
 
 def _validate(data: Any, where: str) -> TunedCovariances:
@@ -132,7 +146,7 @@ def load_tuned_covariances(path: str | os.PathLike) -> TunedCovariances:
         raise FileNotFoundError(f"tuned covariance file not found: {str(p)!r}")
     try:
         data = json.loads(p.read_text(encoding="utf-8"))
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+    except (json.JSONDecodeError, UnicodeDecodeError, RecursionError) as exc:
         raise ValueError(f"{p}: not a valid tuned-covariance JSON file ({exc})") from None
     return _validate(data, str(p))
 

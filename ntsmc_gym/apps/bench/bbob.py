@@ -36,6 +36,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ntsmc_gym.apps.commands._common import Ranged, UniqueList
+
 from .bbob_methods import METHOD_LABELS, METHODS, BudgetedObjective, run_method
 from .report import emit, fmt, summary
 
@@ -236,6 +238,12 @@ def _functions_text(functions: Sequence[int]) -> str:
 
 
 # ---------------------------------------------------------------------------- command
+#: population, standard instances and evaluations per dimension of the BBOB suite
+AGENTS = Ranged(int, 4, 1000)
+INSTANCES = Ranged(int, 1, 15)
+BUDGET = Ranged(int, 1, 100_000)
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="ntsmc-gym bench optim --suite bbob",
@@ -246,15 +254,17 @@ def build_parser() -> argparse.ArgumentParser:
                    metavar="F", help="BBOB function numbers (default 1..24)")
     p.add_argument("--dims", type=int, nargs="+", default=[2, 5, 10, 20],
                    help="dimensions (default 2 5 10 20)")
-    p.add_argument("--instances", type=int, default=3,
+    p.add_argument("--instances", type=INSTANCES, default=3,
                    help="use the first N standard instances (default 3: instances 1-3)")
-    p.add_argument("--budgets", "--budget-multiplier", dest="budgets", type=int, nargs="+",
+    p.add_argument("--budgets", "--budget-multiplier", dest="budgets", type=BUDGET, nargs="+",
                    default=[100, 1000], metavar="B",
                    help="evaluations per dimension, each a separate run (default 100 1000)")
     p.add_argument("--methods", nargs="+", default=list(METHODS), choices=list(METHOD_LABELS),
+                   action=UniqueList,
                    help="default: " + " ".join(METHODS) + "; cma adds the package's own "
                         "CMA-ES (minimize(method='cma'))")
-    p.add_argument("--n-agents", type=int, default=20, help="CSS/MCSS population (20)")
+    p.add_argument("--n-agents", type=AGENTS, default=20,
+                   help=f"CSS/MCSS population, {AGENTS.text} (20)")
     p.add_argument("--out", default=None,
                    help="write the output set (summary.md, runs.csv, ecdf.csv, results.json, "
                         "ecdf_dNN.png) to this directory, replacing a previous set")
@@ -332,10 +342,10 @@ def main(argv: list[str] | None = None) -> int:
     if args.from_runs:
         try:
             runs, config = load_runs(args.from_runs)
-        except (OSError, ValueError, KeyError, TypeError) as exc:
+            args.methods, args.budgets = config["methods"], config["budgets"]
+            args.dims = config["dims"]
+        except (OSError, ValueError, KeyError, TypeError, RecursionError) as exc:
             parser.error(f"--from-runs {args.from_runs}: {exc}")
-        args.methods, args.budgets = config["methods"], config["budgets"]
-        args.dims = config["dims"]
     else:
         t0 = time.perf_counter()
         runs = run_suite(args.functions, args.dims, instances, args.budgets, args.methods,

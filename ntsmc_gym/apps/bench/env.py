@@ -24,6 +24,7 @@ import time
 
 import numpy as np
 
+from ntsmc_gym.apps.commands._common import RATE, REPEATS, TIMED_STEPS
 from ntsmc_gym.apps.errors import user_errors
 
 from .report import emit, summary
@@ -41,7 +42,7 @@ def _make(robot: str, scenario: str, physics_freq: int, steps: int):
 def _raw_rate(urdf_path: str, joint_names: tuple[str, ...], armature: np.ndarray, dt: float,
               steps: int) -> float:
     """Physics steps per second of a bare PyBullet loop integrating ``(M + J_a) q̈ + h = τ``."""
-    import pybullet as pb
+    from ntsmc_gym.envs._pybullet import pb
 
     client = pb.connect(pb.DIRECT)
     try:
@@ -118,9 +119,11 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="ntsmc-gym bench env",
                                      description=__doc__.split("\n\n")[0])
     parser.add_argument("--robot", default="puma560", help="puma560 (default), ur5 or a URDF")
-    parser.add_argument("--physics-freq", type=int, default=1000, help="Hz (1000)")
-    parser.add_argument("--steps", type=int, default=5000, help="timed steps per repeat")
-    parser.add_argument("--repeats", type=int, default=3, help="best of N, interleaved")
+    parser.add_argument("--physics-freq", type=RATE, default=1000, help=f"{RATE.text} (1000)")
+    parser.add_argument("--steps", type=TIMED_STEPS, default=5000,
+                        help=f"timed steps per repeat, {TIMED_STEPS.text} (5000)")
+    parser.add_argument("--repeats", type=REPEATS, default=3,
+                        help=f"best of N, interleaved, {REPEATS.text} (3)")
     parser.add_argument("--json", action="store_true", help="print the results as JSON")
     args = parser.parse_args(argv)
     if args.steps < 1 or args.repeats < 1 or args.physics_freq < 1:

@@ -40,6 +40,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from ntsmc_gym.apps.commands._common import Ranged, UniqueList
 from ntsmc_gym.apps.outputs import atomic_write_text, check_output_path
 from ntsmc_gym.optim import minimize
 from ntsmc_gym.optim.functions import TEST_FUNCTIONS
@@ -211,10 +212,16 @@ def closing(ratios: dict[str, dict[str, float]]) -> str:
 
 SUITES = ("classic", "bbob", "ukf", "tasks")
 
+#: the numbers of the classic suite: evaluations per run, seeds, dimensions, population
+BUDGET = Ranged(int, 1, 1_000_000)
+SEED_COUNT = Ranged(int, 1, 100)
+DIM = Ranged(int, 1, 1000)
+AGENTS = Ranged(int, 1, 1000)
+
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``ntsmc-gym bench optim``: dispatches on ``--suite``."""
-    pre = argparse.ArgumentParser(add_help=False)
+    pre = argparse.ArgumentParser(prog="ntsmc-gym bench optim", add_help=False)
     pre.add_argument("--suite", choices=SUITES, default="classic")
     known, _ = pre.parse_known_args(argv)
     if known.suite == "bbob":
@@ -242,16 +249,22 @@ def classic_main(argv: list[str] | None = None) -> int:
                              "--suite bbob --help), ukf (the 6-D UKF tuning cost; "
                              "--suite ukf --help) or tasks (tune-ukf and tune-policy costs "
                              "with held-out seeds; --suite tasks --help)")
-    parser.add_argument("--budget", type=int, default=10000, help="evaluations per run")
-    parser.add_argument("--seeds", type=int, default=10, help="number of seeds (0..n-1)")
-    parser.add_argument("--dims", type=int, nargs="+", default=[10, 30])
+    parser.add_argument("--budget", type=BUDGET, default=10000,
+                        help=f"evaluations per run, {BUDGET.text} (10000)")
+    parser.add_argument("--seeds", type=SEED_COUNT, default=10,
+                        help=f"number of seeds (0..n-1), {SEED_COUNT.text} (10)")
+    parser.add_argument("--dims", type=DIM, nargs="+", default=[10, 30], action=UniqueList,
+                        help=f"dimensions, each {DIM.text}, distinct (10 30)")
     parser.add_argument(
-        "--functions", nargs="+", default=list(TEST_FUNCTIONS), choices=list(TEST_FUNCTIONS)
+        "--functions", nargs="+", default=list(TEST_FUNCTIONS), choices=list(TEST_FUNCTIONS),
+        action=UniqueList,
     )
     parser.add_argument(
-        "--methods", nargs="+", default=list(METHOD_LABELS), choices=list(METHOD_LABELS)
+        "--methods", nargs="+", default=list(METHOD_LABELS), choices=list(METHOD_LABELS),
+        action=UniqueList,
     )
-    parser.add_argument("--n-agents", type=int, default=20)
+    parser.add_argument("--n-agents", type=AGENTS, default=20,
+                        help=f"population size, {AGENTS.text} (20)")
     parser.add_argument("--out", default=None, help="also write the table to this file")
     parser.add_argument("--json", action="store_true", help="print the results as JSON")
     args = parser.parse_args(argv)

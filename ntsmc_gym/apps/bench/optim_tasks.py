@@ -24,6 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ntsmc_gym.apps.commands._common import EPISODE_SECONDS, SEED, WORKERS, Ranged, UniqueList
 from ntsmc_gym.apps.outputs import atomic_write_json, atomic_write_text, check_output_path
 
 from .report import emit
@@ -185,8 +186,15 @@ def closing_lines(runs: Sequence[dict]) -> str:
 
 
 def _seed_list(text: str) -> list[int]:
-    a, _, b = text.partition("-")
-    return list(range(int(a), int(b) + 1)) if b else [int(a)]
+    """``"1000-1001"``, ``"5"`` or ``"1,2"`` -> seeds (``ValueError`` naming a bad one)."""
+    from ntsmc_gym.apps.tuning.checks import check_seeds, parse_seeds
+
+    return list(check_seeds(parse_seeds(text)))
+
+
+#: budgets and optimizer seeds per budget of the tasks suite
+TASK_BUDGET = Ranged(int, 10, 100_000)
+SEED_COUNT = Ranged(int, 1, 100)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -195,25 +203,28 @@ def build_parser() -> argparse.ArgumentParser:
         description="MCSS, CSS, CMA-ES and DE on the real tuning tasks (tune-ukf's and "
                     "tune-policy's costs) at equal budgets, with held-out seeds.")
     p.add_argument("--suite", choices=["tasks"], default="tasks", help=argparse.SUPPRESS)
-    p.add_argument("--tasks", nargs="+", choices=TASKS, default=list(TASKS))
-    p.add_argument("--budgets", type=int, nargs="+", default=[100, 400, 1600])
-    p.add_argument("--seeds", type=int, nargs="+", default=[5, 5, 1],
+    p.add_argument("--tasks", nargs="+", choices=TASKS, default=list(TASKS), action=UniqueList)
+    p.add_argument("--budgets", type=TASK_BUDGET, nargs="+", default=[100, 400, 1600],
+                   action=UniqueList, help=f"evaluations, each {TASK_BUDGET.text}, distinct "
+                                           "(100 400 1600)")
+    p.add_argument("--seeds", type=SEED_COUNT, nargs="+", default=[5, 5, 1],
                    help="optimizer seeds 0..n-1 per budget (default 5 5 1), one value or "
-                        "one per budget")
-    p.add_argument("--first-seed", type=int, default=0,
-                   help="first optimizer seed (0), to split a run over processes")
+                        f"one per budget, each {SEED_COUNT.text}")
+    p.add_argument("--first-seed", type=SEED, default=0,
+                   help=f"first optimizer seed, {SEED.text} (0), to split a run over processes")
     p.add_argument("--methods", nargs="+", choices=list(DEFAULT_METHODS),
-                   default=list(DEFAULT_METHODS))
+                   default=list(DEFAULT_METHODS), action=UniqueList)
     p.add_argument("--train-seeds", default="1000-1001",
                    help="UKF training episode seeds, a-b or one seed (1000-1001)")
     p.add_argument("--policy-train-seeds", default="1000", help="policy training seeds (1000)")
     p.add_argument("--heldout-seeds", default="9300-9301", help="held-out seeds (9300-9301)")
-    p.add_argument("--ukf-seconds", type=float, default=0.05,
-                   help="UKF episode length, s (0.05)")
-    p.add_argument("--policy-seconds", type=float, default=0.06,
-                   help="policy episode length, s (0.06)")
+    p.add_argument("--ukf-seconds", type=EPISODE_SECONDS, default=0.05,
+                   help=f"UKF episode length, {EPISODE_SECONDS.text} (0.05)")
+    p.add_argument("--policy-seconds", type=EPISODE_SECONDS, default=0.06,
+                   help=f"policy episode length, {EPISODE_SECONDS.text} (0.06)")
     p.add_argument("--policy-observer", default="fd", help="observer of the policy task (fd)")
-    p.add_argument("--workers", type=int, default=1, help="processes per population (1)")
+    p.add_argument("--workers", type=WORKERS, default=1,
+                   help=f"processes per population, {WORKERS.text} (1)")
     p.add_argument("--out", default=None, help="also write the table to this Markdown file")
     p.add_argument("--save-runs", default=None, metavar="FILE",
                    help="save every run as JSON (rewritten after each run)")
@@ -239,15 +250,22 @@ def tasks_main(argv: list[str] | None = None) -> int:
         merged: dict[tuple, dict] = {}  # a run repeated in two files counts once
         texts, refs, wall = {}, {}, 0.0
         for path in args.from_runs:
-            data = json.loads(Path(path).read_text(encoding="utf-8"))
-            for r in data["runs"]:
-                merged.setdefault((r["task"], r["budget"], r["seed"], r["method"]), r)
-            texts.update(data["texts"])
-            refs.update(data["references"])
-            wall = max(wall, data["wall_seconds"])
+            try:
+                data = json.loads(Path(path).read_text(encoding="utf-8"))
+                for r in data["runs"]:
+                    merged.setdefault((r["task"], r["budget"], r["seed"], r["method"]), r)
+                texts.update(data["texts"])
+                refs.update(data["references"])
+                wall = max(wall, float(data["wall_seconds"]))
+            except (OSError, ValueError, KeyError, TypeError, RecursionError) as exc:
+                parser.error(f"--from-runs {path}: not a runs file of --save-runs "
+                             f"({type(exc).__name__}: {exc})")
         order = {m: k for k, m in enumerate(DEFAULT_METHODS)}
-        runs = sorted(merged.values(), key=lambda r: (TASKS.index(r["task"]), r["budget"],
-                                                      order[r["method"]], r["seed"]))
+        try:
+            runs = sorted(merged.values(), key=lambda r: (TASKS.index(r["task"]), r["budget"],
+                                                          order[r["method"]], r["seed"]))
+        except (ValueError, KeyError, TypeError) as exc:
+            parser.error(f"--from-runs: a run names an unknown task or method ({exc})")
     else:
         if len(args.seeds) == 1:
             args.seeds = args.seeds * len(args.budgets)
@@ -260,8 +278,8 @@ def tasks_main(argv: list[str] | None = None) -> int:
         try:
             train, ptrain = _seed_list(args.train_seeds), _seed_list(args.policy_train_seeds)
             held = _seed_list(args.heldout_seeds)
-        except ValueError:
-            parser.error("seed lists are a-b or one integer")
+        except ValueError as exc:
+            parser.error(f"--train-seeds, --policy-train-seeds, --heldout-seeds: {exc}")
         t0 = time.perf_counter()
         setups = [build_task(t, train if t == "ukf" else ptrain, held,
                              args.ukf_seconds if t == "ukf" else args.policy_seconds,

@@ -15,6 +15,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from ntsmc_gym.apps.commands._common import BUDGET, EPISODE_SECONDS, SEED, Ranged, UniqueList
 from ntsmc_gym.apps.outputs import atomic_write_text, check_output_path
 
 from .optim import SUITES
@@ -99,6 +100,11 @@ def ukf_table(res: dict, budget: int, within: float = 1e-3) -> str:
     return "\n".join(lines) + "\n"
 
 
+#: optimizer seeds and population of the UKF suite
+SEED_COUNT = Ranged(int, 1, 100)
+AGENTS = Ranged(int, 4, 1000)
+
+
 def ukf_main(argv: list[str] | None = None) -> int:
     """``--suite ukf``: the optimizers on the real 6-D UKF tuning cost."""
     from .bbob_methods import METHOD_LABELS as LABELS
@@ -109,15 +115,19 @@ def ukf_main(argv: list[str] | None = None) -> int:
         description="MCSS, CSS, CMA-ES and DE on the 6-D UKF tuning cost (ntsmc-gym "
                     "tune-ukf's cost on recorded puma560 'noise' episodes) at equal budgets.")
     parser.add_argument("--suite", choices=SUITES, default="ukf", help=argparse.SUPPRESS)
-    parser.add_argument("--budget", type=int, default=400, help="evaluations per run (400)")
-    parser.add_argument("--seeds", type=int, default=3, help="optimizer seeds 0..n-1 (3)")
-    parser.add_argument("--episode-seeds", type=int, nargs="+", default=[0],
-                        help="seeds of the recorded tuning episodes (default 0)")
-    parser.add_argument("--episode-seconds", type=float, default=0.6,
-                        help="length of each episode, s (default 0.6)")
+    parser.add_argument("--budget", type=BUDGET, default=400,
+                        help=f"evaluations per run, {BUDGET.text} (400)")
+    parser.add_argument("--seeds", type=SEED_COUNT, default=3,
+                        help=f"optimizer seeds 0..n-1, {SEED_COUNT.text} (3)")
+    parser.add_argument("--episode-seeds", type=SEED, nargs="+", default=[0], action=UniqueList,
+                        help=f"seeds of the recorded tuning episodes, each {SEED.text}, "
+                             "distinct (default 0)")
+    parser.add_argument("--episode-seconds", type=EPISODE_SECONDS, default=0.6,
+                        help=f"length of each episode, {EPISODE_SECONDS.text} (default 0.6)")
     parser.add_argument("--methods", nargs="+", default=list(UKF_METHODS),
-                        choices=list(LABELS))
-    parser.add_argument("--n-agents", type=int, default=20)
+                        choices=list(LABELS), action=UniqueList)
+    parser.add_argument("--n-agents", type=AGENTS, default=20,
+                        help=f"population size, {AGENTS.text} (20)")
     parser.add_argument("--cost", choices=["rmse", "nis"], default="rmse")
     parser.add_argument("--out", default=None, help="also write the table to this file")
     parser.add_argument("--json", action="store_true", help="print the results as JSON")

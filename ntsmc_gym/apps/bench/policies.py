@@ -26,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from ntsmc_gym.apps.commands._common import EPISODE_SECONDS, REPEATS, SEED, TIMED_STEPS, UniqueList
 from ntsmc_gym.apps.errors import user_errors
 
 from .report import emit, summary
@@ -169,11 +170,14 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="ntsmc-gym bench policies",
                                  description=__doc__.split("\n\n")[0])
     ap.add_argument("--robot", default="puma560", help="puma560 (default), ur5 or a URDF")
-    ap.add_argument("--steps", type=int, default=500, help="observations replayed for timing")
-    ap.add_argument("--repeats", type=int, default=3, help="best of N, interleaved")
-    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2],
-                    help="episode seeds of the table (0 1 2)")
-    ap.add_argument("--seconds", type=float, default=4.0, help="episode length of the table, s")
+    ap.add_argument("--steps", type=TIMED_STEPS, default=500,
+                    help=f"observations replayed for timing, >= 2, {TIMED_STEPS.text} (500)")
+    ap.add_argument("--repeats", type=REPEATS, default=3,
+                    help=f"best of N, interleaved, {REPEATS.text} (3)")
+    ap.add_argument("--seeds", type=SEED, nargs="+", default=[0, 1, 2], action=UniqueList,
+                    help=f"episode seeds of the table, each {SEED.text}, distinct (0 1 2)")
+    ap.add_argument("--seconds", type=EPISODE_SECONDS, default=4.0,
+                    help=f"episode length of the table, {EPISODE_SECONDS.text} (4)")
     ap.add_argument("--no-table", action="store_true", help="timing only")
     ap.add_argument("--markdown", action="store_true",
                     help="(kept for older scripts: the text output is Markdown already)")

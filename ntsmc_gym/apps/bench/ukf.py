@@ -32,6 +32,7 @@ from typing import Any
 
 import numpy as np
 
+from ntsmc_gym.apps.commands._common import RATE, REPEATS, TIMED_STEPS, Ranged
 from ntsmc_gym.apps.errors import UserError, user_errors
 
 from .report import emit, summary
@@ -189,14 +190,23 @@ def _measure(p: dict[str, Any], alpha: float, repeats: int, reps: int) -> dict[s
     return best
 
 
+#: Van der Merwe's sigma-point spread (the filters' own check: 0 < alpha <= 1)
+SIGMA_ALPHA = Ranged(float, 0.0, 1.0, lo_open=True)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="ntsmc-gym bench ukf", description=__doc__.split("\n")[0])
-    parser.add_argument("--steps", type=int, default=100, help="filter steps per repeat")
-    parser.add_argument("--repeats", type=int, default=15, help="best of this many repeats")
+    parser.add_argument("--steps", type=TIMED_STEPS, default=100,
+                        help=f"filter steps per repeat, {TIMED_STEPS.text} (100)")
+    parser.add_argument("--repeats", type=REPEATS, default=15,
+                        help=f"best of this many repeats, {REPEATS.text} (15)")
     parser.add_argument("--robot", default="puma560")
-    parser.add_argument("--alpha", type=float, default=0.6, help="sigma-point alpha (both)")
-    parser.add_argument("--physics-freq", type=int, default=1000, help="nominal substep rate, Hz")
-    parser.add_argument("--control-freq", type=int, default=500, help="filter rate, Hz")
+    parser.add_argument("--alpha", type=SIGMA_ALPHA, default=0.6,
+                        help=f"sigma-point alpha (both), {SIGMA_ALPHA.text} (0.6)")
+    parser.add_argument("--physics-freq", type=RATE, default=1000,
+                        help=f"nominal substep rate, {RATE.text} (1000)")
+    parser.add_argument("--control-freq", type=RATE, default=500,
+                        help=f"filter rate, {RATE.text} (500)")
     parser.add_argument("--no-augmented", action="store_true",
                         help="skip the 18-state augmented problem")
     parser.add_argument("--json", action="store_true", help="print the results as JSON")

@@ -9,17 +9,139 @@ import shlex
 from collections.abc import Callable, Sequence
 from typing import Any
 
-__all__ = ["add_backend_arguments", "add_env_arguments", "add_gains_argument",
-           "backend_options", "command_line", "csv_list", "nonnegative_int", "positive_float",
-           "positive_int", "resolve_workers"]
+from ntsmc_gym.apps.limits import (
+    DEFAULT_BATCH,
+    MAX_BATCH_SECONDS,
+    MAX_SEED,
+    MAX_SEEDS,
+    max_n_envs,
+    max_workers,
+)
+
+__all__ = ["ACTION_REPEAT", "BATCH", "BUDGET", "DELTA", "EPISODES", "EPISODE_SECONDS", "MAX_SEEDS",
+           "N_ENVS", "RATE", "REPEATS", "SEED", "STEP_COUNT", "TIMED_STEPS", "TIMESTEPS",
+           "WORKERS", "Ranged", "UniqueList",
+           "add_backend_arguments", "add_batch_argument", "add_env_arguments",
+           "add_gains_argument",
+           "backend_options", "command_line", "csv_list",
+           "nonnegative_int", "positive_float", "positive_int", "resolve_workers"]
 
 
 def csv_list(text: str) -> list[str]:
-    """``"a,b"`` -> ``["a", "b"]``; an empty list is an error."""
+    """``"a,b"`` -> ``["a", "b"]``; an empty list or a name given twice is an error."""
     items = [s.strip() for s in text.split(",") if s.strip()]
     if not items:
         raise argparse.ArgumentTypeError(f"expected a comma-separated list, got {text!r}")
+    twice = sorted({s for s in items if items.count(s) > 1})
+    if twice:
+        raise argparse.ArgumentTypeError(f"{', '.join(map(repr, twice))} listed twice in "
+                                          f"{text!r}: give each name once")
     return items
+
+
+class UniqueList(argparse.Action):
+    """``nargs="+"`` action refusing a value given twice (``--methods mcss mcss``)."""
+
+    def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace,
+                 values: Any, option_string: str | None = None) -> None:
+        items = list(values)
+        twice = [v for i, v in enumerate(items) if v in items[:i]]
+        if twice:
+            raise argparse.ArgumentError(self, f"{twice[0]!r} given twice in {items}: give "
+                                               "each value once")
+        setattr(namespace, self.dest, items)
+
+
+# ------------------------------------------------------------------ ranged numbers
+class Ranged:
+    """argparse type: an ``int`` or a finite ``float`` inside ``[lo, hi]`` (``lo`` excluded
+    with ``lo_open``); the range is in the error (``argument --x: expected ...``) and in
+    :attr:`text`, for the help. ``why`` says where an upper bound comes from."""
+
+    def __init__(self, cast: type, lo: float, hi: float, *, lo_open: bool = False,
+                 unit: str = "", why: str = "") -> None:
+        self.cast, self.lo, self.hi, self.lo_open, self.unit = cast, lo, hi, lo_open, unit
+        self.why = why
+        self.__name__ = "integer" if cast is int else "number"  # argparse's fallback label
+
+    @property
+    def text(self) -> str:
+        """The range as the help and the README say it, e.g. ``1 to 1000``."""
+        unit = f" {self.unit}" if self.unit else ""
+        lo, hi = _fmt_bound(self.lo), _fmt_bound(self.hi)
+        if self.lo_open:
+            return f"> {lo} and <= {hi}{unit}"
+        return f"{lo} to {hi}{unit}"
+
+    def __call__(self, text: str) -> int | float:
+        kind = "an integer" if self.cast is int else "a number"
+        why = f" ({self.why})" if self.why else ""
+        try:
+            v = self.cast(text)
+        except (ValueError, OverflowError):
+            v = None
+        ok = v is not None and (self.cast is int or math.isfinite(v)) and (
+            (v > self.lo if self.lo_open else v >= self.lo) and v <= self.hi)
+        if not ok:
+            where = self.text if self.lo_open else f"from {self.text}"
+            raise argparse.ArgumentTypeError(f"expected {kind} {where}{why}, got "
+                                             f"{_short(text)}")
+        return v + 0.0 if self.cast is float else v  # -0.0 -> 0.0
+
+
+def _fmt_bound(x: float) -> str:
+    return str(int(x)) if float(x).is_integer() and abs(x) < 1e16 else f"{x:g}"
+
+
+def _short(text: str, limit: int = 60) -> str:
+    """``repr(text)``, cut to ``limit`` characters (a 5000-digit number is not echoed)."""
+    r = repr(text)
+    return r if len(r) <= limit else f"{r[:limit - 5]}...{r[-1]} ({len(text)} characters)"
+
+
+def _workers_type() -> Ranged:
+    hi, why = max_workers()
+    return Ranged(int, 1, hi, why=why)
+
+
+def _n_envs_type() -> Ranged:
+    hi, why = max_n_envs()
+    return Ranged(int, 1, hi, why=why)
+
+
+#: control steps per second of every command's env (the env's default ``control_freq``)
+CONTROL_FREQ = 500
+#: longest episode of any command: each evaluated or recorded episode keeps its trace in
+#: memory (about 3 kB per control step: 600 s = 300 000 steps, about 1 GB per worker)
+MAX_EPISODE_SECONDS = 600.0
+
+#: episode length, s: at least one control period, at most :data:`MAX_EPISODE_SECONDS`
+EPISODE_SECONDS = Ranged(float, 1.0 / CONTROL_FREQ, MAX_EPISODE_SECONDS, unit="s",
+                         why="one control period to 10 minutes of simulated time")
+#: episodes per policy and scenario (every episode's metrics are kept)
+EPISODES = Ranged(int, 1, MAX_SEEDS)
+#: a seed (:data:`~ntsmc_gym.apps.limits.MAX_SEED`: 31 bits)
+SEED = Ranged(int, 0, MAX_SEED)
+#: optimizer evaluations of the tuners
+BUDGET = Ranged(int, 4, 100_000)
+#: agent steps of a training run
+TIMESTEPS = Ranged(int, 1, 10**9)
+#: a count of steps between periodic events (0: never)
+STEP_COUNT = Ranged(int, 0, 10**9)
+#: control steps per agent decision (also at most one episode's steps, checked by ``train``)
+ACTION_REPEAT = Ranged(int, 1, 1000)
+#: settling band, rad
+DELTA = Ranged(float, 0.0, 1.0, lo_open=True, unit="rad")
+#: benchmarks: timed steps per repeat, repeats, rates of the simulator and the filter
+TIMED_STEPS = Ranged(int, 1, 1_000_000)
+REPEATS = Ranged(int, 1, 100)
+RATE = Ranged(int, 1, 100_000, unit="Hz")
+#: episodes stepped in lockstep per process (rows of one vector env)
+BATCH = Ranged(int, 1, 256, why="episodes in lockstep per process")
+#: parallel processes: 4 per CPU core
+WORKERS = _workers_type()
+#: parallel training environments: 4 per CPU core, within the open-file limit
+N_ENVS = _n_envs_type()
 
 
 def _parsed(text: str, cast: Callable[[str], float], ok: Callable[[float], bool],
@@ -57,15 +179,27 @@ def add_gains_argument(p: argparse.ArgumentParser) -> None:
 def add_env_arguments(p: argparse.ArgumentParser) -> None:
     """``--robot --episode-seconds --seed --workers --delta`` (evaluate, compare)."""
     p.add_argument("--robot", default="puma560", help="puma560 (default), ur5 or a URDF path")
-    p.add_argument("--episode-seconds", type=positive_float, default=None,
-                   help="episode length, s (default: the scenario's, 4 s)")
-    p.add_argument("--seed", type=nonnegative_int, default=0,
-                   help="first episode seed, >= 0 (0)")
-    p.add_argument("--workers", type=positive_int, default=None,
-                   help="parallel processes (1; 2 with compare --quick); results do not "
-                        "depend on it")
-    p.add_argument("--delta", type=positive_float, default=None,
-                   help="settling band, rad (0.01)")
+    p.add_argument("--episode-seconds", type=EPISODE_SECONDS, default=None,
+                   help=f"episode length, {EPISODE_SECONDS.text} (default: the scenario's, "
+                        "4 s)")
+    p.add_argument("--seed", type=SEED, default=0,
+                   help=f"first episode seed, {SEED.text} (0)")
+    p.add_argument("--workers", type=WORKERS, default=None,
+                   help=f"parallel processes, {WORKERS.text} (1; 2 with compare --quick); "
+                        "results do not depend on it")
+    p.add_argument("--delta", type=DELTA, default=None,
+                   help=f"settling band, {DELTA.text} (0.01)")
+    add_batch_argument(p)
+
+
+def add_batch_argument(p: argparse.ArgumentParser) -> None:
+    """``--batch B`` (evaluate, compare, compare-estimators): episodes of one policy and
+    scenario stepped in lockstep per process; results do not depend on it."""
+    p.add_argument("--batch", type=BATCH, default=DEFAULT_BATCH,
+                   help="episodes of one policy and scenario stepped in lockstep per process, "
+                        f"{BATCH.text} ({DEFAULT_BATCH}; fewer when B x episode length would "
+                        f"exceed {MAX_BATCH_SECONDS:g} s of simulated time, for memory); "
+                        "results do not depend on it")
 
 
 def add_backend_arguments(p: argparse.ArgumentParser) -> None:

@@ -8,13 +8,13 @@ import os
 from ntsmc_gym.apps.errors import user_errors
 
 from ._common import (
+    EPISODES,
     add_backend_arguments,
     add_env_arguments,
     add_gains_argument,
     backend_options,
     command_line,
     csv_list,
-    positive_int,
     resolve_workers,
 )
 
@@ -31,8 +31,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "sac-residual, td3-residual or SB3 .zip paths")
     p.add_argument("--scenarios", type=csv_list, default=csv_list(DEFAULT_SCENARIOS),
                    help=f"comma-separated ({DEFAULT_SCENARIOS})")
-    p.add_argument("--episodes", type=positive_int, default=None,
-                   help="episodes per policy and scenario (5; 2 with --quick)")
+    p.add_argument("--episodes", type=EPISODES, default=None,
+                   help=f"episodes per policy and scenario, {EPISODES.text} (5; 2 with "
+                        "--quick)")
     p.add_argument("--observer", default="adaptive",
                    help="the one state observer of every policy (adaptive)")
     p.add_argument("--quick", action="store_true",
@@ -69,5 +70,5 @@ def run(args: argparse.Namespace) -> int:
     user_errors(check_inputs, args.policies, args.scenarios, args.seed, settings)
     compare_command(policies=args.policies, scenarios=args.scenarios, episodes=episodes,
                     seed=args.seed, out=output, settings=settings, workers=workers,
-                    command=command_line(args.argv), check=False, **opts)
+                    command=command_line(args.argv), check=False, batch=args.batch, **opts)
     return 0

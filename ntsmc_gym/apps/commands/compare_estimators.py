@@ -18,12 +18,19 @@ import argparse
 from pathlib import Path
 
 from ntsmc_gym.apps.errors import UserError, user_errors
+from ntsmc_gym.apps.limits import DEFAULT_BATCH
 
-from ._common import csv_list, positive_float, positive_int
-from .tune_ukf import flatten_seeds, seed_list
+from ._common import BATCH, EPISODE_SECONDS, MAX_SEEDS, SEED, WORKERS, Ranged, csv_list
+from .tune_ukf import SeedGroups, distinct_seeds, seed_list
 
 NAME = "compare-estimators"
 HELP = "compare a tuned UKF with the adaptive, oracle and mis-scaled filters"
+
+#: factor of the mis-scaled rows (a tuned variance times 1e6 is still a sane variance)
+OFF_FACTOR = Ranged(float, 1.0, 1e6, lo_open=True)
+DEFAULT_OFF_FACTOR = 100.0
+DEFAULT_POLICIES = "ctc,nn-ntsmc"
+DEFAULT_SCENARIO = "noise"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -32,14 +39,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="tuned-covariance JSON (default: the committed "
                              "ntsmc_gym/tuned/<robot>_<scenario>.json)")
     parser.add_argument("--seeds", type=seed_list, nargs="+", default=[tuple(range(100, 110))],
-                        metavar="SEEDS",
-                        help="held-out episode seeds: 100 101, 100,101 or 100-109 (100-109)")
+                        metavar="SEEDS", action=SeedGroups,
+                        help="held-out episode seeds: 100 101, 100,101 or 100-109 (100-109); "
+                             f"each from {SEED.text}, at most {MAX_SEEDS}, distinct")
     parser.add_argument("--robot", default="puma560", help="puma560 (default), ur5 or a URDF")
-    parser.add_argument("--scenario", default="noise", help="environment scenario (noise)")
-    parser.add_argument("--episode-seconds", type=positive_float, default=4.0,
-                        help="episode length, s (4)")
-    parser.add_argument("--off-factor", type=positive_float, default=100.0,
-                        help="factor of the mis-scaled rows (100)")
+    parser.add_argument("--scenario", default=None,
+                        help=f"environment scenario ({DEFAULT_SCENARIO})")
+    parser.add_argument("--episode-seconds", type=EPISODE_SECONDS, default=4.0,
+                        help=f"episode length, {EPISODE_SECONDS.text} (4)")
+    parser.add_argument("--off-factor", type=OFF_FACTOR, default=None,
+                        help=f"replay only: factor of the mis-scaled rows, {OFF_FACTOR.text} "
+                             f"({DEFAULT_OFF_FACTOR:g})")
     parser.add_argument("--also", action="extend", nargs="+", default=[], metavar="NAME=PATH",
                         help="further tuned files as rows (repeatable)")
     parser.add_argument("--out", default=None,
@@ -48,11 +58,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="run the estimators in closed loop under --policies on "
                              "--scenarios (default gains) instead of replaying data")
     parser.add_argument("--scenarios", type=csv_list, default=None,
-                        help="closed loop: comma-separated scenarios (default: --scenario)")
-    parser.add_argument("--policies", type=csv_list, default=csv_list("ctc,nn-ntsmc"),
-                        help="closed loop: comma-separated policies (ctc,nn-ntsmc)")
-    parser.add_argument("--workers", type=positive_int, default=1,
-                        help="closed loop: parallel processes (1); results do not depend on it")
+                        help="closed loop: comma-separated scenarios, each once (default: "
+                             "--scenario)")
+    parser.add_argument("--policies", type=csv_list, default=None,
+                        help=f"closed loop: comma-separated policies, each once "
+                             f"({DEFAULT_POLICIES})")
+    parser.add_argument("--workers", type=WORKERS, default=None,
+                        help=f"closed loop: parallel processes, {WORKERS.text} (1); results do "
+                             "not depend on it")
+    parser.add_argument("--batch", type=BATCH, default=None,
+                        help=f"closed loop: episodes in lockstep per process, {BATCH.text} "
+                             f"({DEFAULT_BATCH}); results do not depend on it")
 
 
 def parse_also(items: list[str]) -> dict[str, str]:
@@ -80,14 +96,21 @@ def run(args: argparse.Namespace) -> int:
 
     if args.closed_loop:
         return run_closed_loop(args)
+    for flag, value in (("--scenarios", args.scenarios), ("--policies", args.policies),
+                        ("--workers", args.workers), ("--batch", args.batch)):
+        if value is not None:
+            raise UserError(f"{flag} applies to --closed-loop only (the replay comparison "
+                            "runs one --scenario, without policies or workers)")
+    off = DEFAULT_OFF_FACTOR if args.off_factor is None else args.off_factor
+    args.scenario = args.scenario or DEFAULT_SCENARIO
     tuned = args.tuned if args.tuned is not None else str(tuned_path(args.robot, args.scenario))
     others = parse_also(args.also)
     if args.out is not None:
         user_errors(check_output_path, args.out, kind="file")
-    seeds = user_errors(check_comparison, tuned, others, flatten_seeds(args.seeds), args.robot,
-                        args.scenario, args.episode_seconds, args.off_factor)
+    seeds = user_errors(check_comparison, tuned, others, distinct_seeds(args.seeds, "--seeds"),
+                        args.robot, args.scenario, args.episode_seconds, off)
     results = compare_estimators(tuned, seeds, args.robot, args.scenario, args.episode_seconds,
-                                 args.off_factor, others)
+                                 off, others)
     table = comparison_table(results)
     print(table, end="")
     if args.out is not None:
@@ -95,7 +118,7 @@ def run(args: argparse.Namespace) -> int:
             atomic_write_json(args.out, {"tuned": tuned, "seeds": list(seeds),
                                          "robot": args.robot, "scenario": args.scenario,
                                          "episode_seconds": args.episode_seconds,
-                                         "off_factor": args.off_factor, "rows": results})
+                                         "off_factor": off, "rows": results})
         else:
             atomic_write_text(args.out, table)
         print(f"wrote {args.out}")
@@ -115,20 +138,29 @@ def run_closed_loop(args: argparse.Namespace) -> int:
     if args.tuned is not None or args.also:
         raise UserError("--closed-loop uses the shipped tuned files of each scenario; "
                         "--tuned and --also apply to the replay comparison only")
-    scenarios = args.scenarios or [args.scenario]
-    seeds = flatten_seeds(args.seeds)
+    if args.off_factor is not None:
+        raise UserError("--off-factor applies to the replay comparison only (the closed loop "
+                        "has no mis-scaled rows)")
+    if args.scenarios is not None and args.scenario is not None:
+        raise UserError(f"--scenario {args.scenario} and --scenarios: give one (--scenarios "
+                        "lists the closed loop's scenarios)")
+    scenarios = args.scenarios or [args.scenario or DEFAULT_SCENARIO]
+    policies = args.policies or csv_list(DEFAULT_POLICIES)
+    workers = 1 if args.workers is None else args.workers
+    seeds = distinct_seeds(args.seeds, "--seeds")
     if args.out is not None:
         user_errors(check_output_path, args.out, kind="file")
     settings = user_errors(EvalSettings, robot=args.robot, episode_seconds=args.episode_seconds,
                            gains="default")
-    user_errors(check_inputs, args.policies, scenarios, min(seeds), settings)
-    study = estimator_study(scenarios, args.policies, seeds, args.robot, args.episode_seconds,
-                            args.workers, progress=progress_bar("compare-estimators"))
+    user_errors(check_inputs, policies, scenarios, min(seeds), settings)
+    study = estimator_study(scenarios, policies, seeds, args.robot, args.episode_seconds,
+                            workers, progress=progress_bar("compare-estimators"),
+                            batch=DEFAULT_BATCH if args.batch is None else args.batch)
     table = estimator_study_markdown(study)
     print(table, end="")
     if args.out is not None:
         if Path(args.out).suffix.lower() == ".json":
-            atomic_write_json(args.out, {"scenarios": scenarios, "policies": args.policies,
+            atomic_write_json(args.out, {"scenarios": scenarios, "policies": policies,
                                          "seeds": list(seeds), "robot": args.robot,
                                          "episode_seconds": args.episode_seconds,
                                          "gains": "default", **study})

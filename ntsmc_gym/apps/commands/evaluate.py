@@ -7,12 +7,12 @@ import argparse
 from ntsmc_gym.apps.errors import user_errors
 
 from ._common import (
+    EPISODES,
     add_backend_arguments,
     add_env_arguments,
     add_gains_argument,
     backend_options,
     command_line,
-    positive_int,
     resolve_workers,
 )
 
@@ -28,7 +28,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="none, fd, fixed, adaptive (default), oracle or a tuned .json")
     p.add_argument("--scenario", default="full",
                    help="nominal, noise, disturbance, mismatch, full (default)")
-    p.add_argument("--episodes", type=positive_int, default=10)
+    p.add_argument("--episodes", type=EPISODES, default=10,
+                   help=f"episodes (seeds --seed, --seed + 1, ...), {EPISODES.text} (10)")
     p.add_argument("--out", default="results/evaluate",
                    help="output directory (results/evaluate), replaced whole")
     p.add_argument("--render", action="store_true",
@@ -57,5 +58,6 @@ def run(args: argparse.Namespace) -> int:
     evaluate_command(policy=args.policy, scenario=args.scenario, episodes=args.episodes,
                      seed=args.seed, out=output, settings=settings,
                      workers=resolve_workers(args.workers, opts["backend"]),
-                     render=args.render, command=command_line(args.argv), check=False, **opts)
+                     render=args.render, command=command_line(args.argv), check=False,
+                     batch=args.batch, **opts)
     return 0

@@ -1,4 +1,4 @@
-"""``ntsmc-gym export-baseline``: copy a run's model into the package's baselines."""
+"""``ntsmc-gym export-baseline``: copy a run's model to a baseline directory."""
 
 from __future__ import annotations
 
@@ -14,7 +14,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("run_dir", nargs="?", default=None, metavar="RUN_DIR",
                    help="the training run's output directory (ntsmc-gym train --out)")
     p.add_argument("--dest", default=None,
-                   help="baseline directory to write, e.g. ntsmc_gym/baselines/sac")
+                   help="baseline directory to write, e.g. my_baselines/sac (then evaluate "
+                        "--policy my_baselines/sac/model.zip); not inside the installed "
+                        "package unless --into-package")
+    p.add_argument("--into-package", action="store_true",
+                   help="maintainers: allow a --dest inside the installed package (replaces a "
+                        "shipped agent and rewrites ntsmc_gym/baselines/MANIFEST.json)")
     p.add_argument("--which", default="best_model", choices=("best_model", "model"),
                    help="best periodic evaluation (default) or the final model")
     p.add_argument("--table", action="store_true",
@@ -25,13 +30,14 @@ def run(args: argparse.Namespace) -> int:
     from ntsmc_gym.apps.training import baselines_table, prepare_export, write_export
 
     if args.table:
-        if args.run_dir is not None or args.dest is not None:
-            raise UserError("--table takes no RUN_DIR or --dest")
+        if args.run_dir is not None or args.dest is not None or args.into_package:
+            raise UserError("--table takes no RUN_DIR, --dest or --into-package")
         print(baselines_table())
         return 0
     if args.run_dir is None or args.dest is None:
         raise UserError("export-baseline needs RUN_DIR and --dest (or --table)")
-    prepared = user_errors(prepare_export, args.run_dir, args.dest, args.which)  # loads it
+    prepared = user_errors(prepare_export, args.run_dir, args.dest, args.which,
+                           into_package=args.into_package)  # checks everything, loads it
     path = write_export(prepared)
     print(f"exported {args.which} of {args.run_dir} to {path}")
     return 0

@@ -9,18 +9,32 @@
 from __future__ import annotations
 
 import argparse
+import sys
 
 from ntsmc_gym.apps.errors import UserError, user_errors
 
 from ._common import (
+    BUDGET,
+    EPISODE_SECONDS,
+    MAX_SEEDS,
+    SEED,
+    WORKERS,
+    Ranged,
     add_backend_arguments,
     backend_options,
-    nonnegative_int,
-    positive_float,
-    positive_int,
     resolve_workers,
 )
-from .tune_ukf import flatten_seeds, seed_list
+from .tune_ukf import (
+    SeedGroups,
+    budget_help,
+    check_population,
+    distinct_seeds,
+    rounding_note,
+    seed_list,
+)
+
+#: λ of the tuning cost, rad·s (the default 1e-4 weighs 10 τmax/s of chattering as 1 mrad)
+CHATTERING_WEIGHT = Ranged(float, 0.0, 1.0, unit="rad·s")
 
 NAME = "tune-policy"
 HELP = "tune a controller's gains with MCSS on training seeds"
@@ -33,26 +47,30 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scenario", default="full", help="environment scenario (full)")
     parser.add_argument("--observer", default="adaptive",
                         help="none, fd, fixed, adaptive (default), oracle or a tuned .json")
-    parser.add_argument("--budget", type=positive_int, default=60,
-                        help="candidate evaluations, >= 4 (60); each runs every seed")
+    parser.add_argument("--budget", type=BUDGET, default=60,
+                        help=budget_help(60, "candidate evaluations, each one episode per "
+                                             "seed"))
     parser.add_argument("--seeds", type=seed_list, nargs="+", default=[(1000, 1001, 1002)],
-                        metavar="SEEDS",
+                        metavar="SEEDS", action=SeedGroups,
                         help="training episode seeds: 1000,1001,1002 or 1000-1002 (default); "
-                             "keep them apart from the evaluation seeds")
-    parser.add_argument("--episode-seconds", type=positive_float, default=2.0,
-                        help="training episode length, s (2)")
-    parser.add_argument("--workers", type=positive_int, default=None,
-                        help="parallel processes (1; with --backend ray: the local Ray's CPUs, "
-                             "all by default); the result does not depend on it")
+                             f"each from {SEED.text}, at most {MAX_SEEDS}, distinct; keep "
+                             "them apart from the evaluation seeds")
+    parser.add_argument("--episode-seconds", type=EPISODE_SECONDS, default=2.0,
+                        help=f"training episode length, {EPISODE_SECONDS.text} (2)")
+    parser.add_argument("--workers", type=WORKERS, default=None,
+                        help=f"parallel processes, {WORKERS.text} (1; with --backend ray: the "
+                             "local Ray's CPUs, all by default); the result does not depend "
+                             "on it")
     parser.add_argument("--out", default="gains.json", help="output gains JSON (gains.json)")
     parser.add_argument("--robot", default="puma560", help="puma560 (default), ur5 or a URDF")
     parser.add_argument("--method", choices=("mcss", "css", "cma", "de"), default="mcss",
                         help="optimizer: mcss (default), css, cma (CMA-ES) or de "
                              "(differential evolution); same budget for each")
-    parser.add_argument("--optimizer-seed", type=nonnegative_int, default=0,
-                        help="optimizer seed (0)")
-    parser.add_argument("--chattering-weight", type=float, default=None,
-                        help="λ of the cost RMSE + λ·chattering/τmax, rad·s (1e-4)")
+    parser.add_argument("--optimizer-seed", type=SEED, default=0,
+                        help=f"optimizer seed, {SEED.text} (0)")
+    parser.add_argument("--chattering-weight", type=CHATTERING_WEIGHT, default=None,
+                        help="λ of the cost RMSE + λ·chattering/τmax, "
+                             f"{CHATTERING_WEIGHT.text} (1e-4)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_backend_arguments(parser)
 
@@ -68,7 +86,8 @@ def run(args: argparse.Namespace) -> int:
 
     config = user_errors(
         PolicyTuningConfig, policy=args.policy, scenario=args.scenario,
-        observer=args.observer, budget=args.budget, seeds=flatten_seeds(args.seeds),
+        observer=args.observer, budget=args.budget,
+        seeds=distinct_seeds(args.seeds, "--seeds"),
         robot=args.robot, episode_seconds=args.episode_seconds, method=args.method,
         optimizer_seed=args.optimizer_seed,
         **({} if args.chattering_weight is None
@@ -76,8 +95,12 @@ def run(args: argparse.Namespace) -> int:
     if not args.out:
         raise UserError("--out must name a file")
     user_errors(check_output_path, args.out, kind="file")
+    check_population(config.method, config.budget, int(config.n_agents))
     user_errors(check_policy_setup, config)
     opts = backend_options(args)  # --backend/--address, checked before any work
+    note = rounding_note(NAME, config.budget, int(config.n_agents))
+    if note:
+        print(note, file=sys.stderr)
     res = tune_policy(config, workers=resolve_workers(args.workers, opts["backend"]),
                       progress=not args.no_progress, out=args.out, **opts)
     print(f"{config.policy} on {config.scenario} ({config.observer}), seeds "

@@ -150,6 +150,12 @@ def check_checkpoint(path: str | os.PathLike) -> tuple[Path, Path, str]:
     data, or has no VecNormalize statistics beside it.
     """
     p = Path(path)
+    if p.is_dir():
+        inside = [str(p / n) for n in ("best_model.zip", "model.zip") if (p / n).is_file()]
+        hint = f": did you mean {inside[0]!r}?" if inside else ""
+        raise ValueError(f"checkpoint {str(p)!r} is a directory; expected an SB3 model .zip "
+                         "file, its statistics <name>_obs_stats.json beside it (e.g. "
+                         f"<run>/model.zip of ntsmc-gym train){hint}")
     if not p.is_file():
         raise ValueError(f"checkpoint {str(p)!r} does not exist")
     try:
@@ -281,7 +287,7 @@ def resolve_gains(policy: str, robot: str, scenario: str, gains: str = "tuned"
             return {}, "default"
         raise ValueError(f"no gains file for {policy!r} on {robot!r}/{scenario!r}: expected "
                          f"{str(path)!r}")
-    name, params = load_gains(path)
+    name, params = load_gains(path, robot=robot)
     if name != policy:
         raise ValueError(f"{str(path)!r} holds gains of {name!r}, not {policy!r}")
     return dict(params), path.name

@@ -23,6 +23,8 @@ __all__ = [
     "HYPERPARAMS",
     "TrainConfig",
     "algo_class",
+    "check_hyperparam",
+    "check_hyperparams",
     "policy_kwargs",
     "train_command_line",
 ]
@@ -80,6 +82,113 @@ def algo_class(algo: str) -> type:
         return {"ppo": PPO, "sac": SAC, "td3": TD3}[algo]
     except KeyError:
         raise ValueError(f"unknown algo {algo!r}: expected one of {list(ALGOS)}") from None
+
+
+def _ent_coef(name: str, v: Any) -> Any:
+    """SAC's ``ent_coef``: ``"auto"``, ``"auto_<initial value>"`` or a number in [0, 10]."""
+    if isinstance(v, str) and (v == "auto" or v.startswith("auto_")):
+        tail = v[5:]
+        try:
+            ok = v == "auto" or (math.isfinite(float(tail)) and 0 < float(tail) <= 10)
+        except ValueError:
+            ok = False
+        if ok:
+            return v
+    elif not isinstance(v, str):
+        try:
+            return _number(0.0, 10.0)(name, v)
+        except ValueError:
+            pass
+    raise ValueError(f"{name} must be 'auto', 'auto_<number in (0, 10]>' or a number from 0 "
+                     f"to 10, got {v!r}")
+
+
+def _flag(name: str, v: Any) -> bool:
+    if isinstance(v, bool):
+        return v
+    raise ValueError(f"{name} must be true or false, got {v!r}")
+
+
+def _layers(name: str, v: Any) -> Any:
+    """``net_arch``: a list of 1 to 8 layer sizes from 1 to 4096, or a dict of such lists
+    (keys ``pi``, ``vf``, ``qf``)."""
+    def sizes(x: Any) -> bool:
+        return (isinstance(x, list) and 1 <= len(x) <= 8
+                and all(isinstance(k, int) and not isinstance(k, bool) and 1 <= k <= 4096
+                        for k in x))
+
+    if sizes(v) or (isinstance(v, dict) and v and set(v) <= {"pi", "vf", "qf"}
+                    and all(sizes(x) for x in v.values())):
+        return v
+    raise ValueError(f"{name} must be a list of 1 to 8 layer sizes from 1 to 4096, or an "
+                     f"object of such lists (keys pi, vf, qf), got {v!r}")
+
+
+def _number(lo: float, hi: float, **kw: Any) -> Any:
+    from ntsmc_gym.envs.knobs import number
+
+    return number(lo, hi, **kw)
+
+
+def _policy_kwargs(algo: str) -> Any:
+    allowed: dict[str, Any] = {"net_arch": _layers}
+    if algo in ("ppo", "sac"):
+        allowed["log_std_init"] = _number(-20.0, 2.0)
+    if algo == "ppo":
+        allowed["ortho_init"] = _flag
+    else:
+        allowed["n_critics"] = _number(1, 10, integer=True)
+
+    def check(name: str, v: Any) -> dict[str, Any]:
+        if not isinstance(v, dict):
+            raise ValueError(f"{name} must be an object with keys among {sorted(allowed)}, "
+                             f"got {v!r}")
+        unknown = sorted(set(v) - set(allowed))
+        if unknown:
+            raise ValueError(f"{name}: unknown key(s) {unknown}; valid: {sorted(allowed)}")
+        return {k: allowed[k](f"{name}[{k!r}]", x) for k, x in v.items()}
+
+    return check
+
+
+def _hyperparam_checks(algo: str) -> dict[str, Any]:
+    """Name -> check ``(name, value) -> value`` of every hyper-parameter of ``algo`` (the
+    ranges keep a run's memory and time sane: a replay buffer of 2e6 steps is about 1 GB)."""
+    n = _number
+    common = {
+        "learning_rate": n(0.0, 1.0, lo_open=True), "gamma": n(0.0, 1.0, lo_open=True,
+                                                                hi_open=True),
+        "batch_size": n(2, 100_000, integer=True), "policy_kwargs": _policy_kwargs(algo),
+    }
+    if algo == "ppo":
+        return {**common, "n_steps": n(1, 100_000, integer=True),
+                "n_epochs": n(1, 1000, integer=True), "gae_lambda": n(0.0, 1.0),
+                "clip_range": n(0.0, 1.0, lo_open=True), "ent_coef": n(0.0, 10.0),
+                "vf_coef": n(0.0, 10.0), "max_grad_norm": n(0.0, 1e6, lo_open=True),
+                "use_sde": _flag}
+    off_policy = {**common, "buffer_size": n(1, 2_000_000, integer=True),
+                  "tau": n(0.0, 1.0, lo_open=True), "train_freq": n(1, 1_000_000, integer=True),
+                  "gradient_steps": n(1, 10_000, integer=True),
+                  "learning_starts": n(0, 10**9, integer=True)}
+    if algo == "sac":
+        return {**off_policy, "ent_coef": _ent_coef, "use_sde": _flag}
+    return {**off_policy, "action_noise_std": n(0.0, 10.0)}
+
+
+def check_hyperparam(algo: str, name: str, value: Any) -> Any:
+    """``value`` of hyper-parameter ``name`` of ``algo``, checked; ``ValueError`` naming it
+    (an unknown name lists the valid ones)."""
+    checks = _hyperparam_checks(algo)
+    if name not in checks:
+        raise ValueError(f"unknown {algo} hyper-parameter {name!r}; valid: {sorted(checks)}")
+    return checks[name](name, value)
+
+
+def check_hyperparams(algo: str, hyperparams: Any) -> dict[str, Any]:
+    """Every override of ``hyperparams`` checked (:func:`check_hyperparam`)."""
+    if not isinstance(hyperparams, dict):
+        raise ValueError(f"hyperparams must be a dict, got {type(hyperparams).__name__}")
+    return {k: check_hyperparam(algo, k, v) for k, v in hyperparams.items()}
 
 
 def _check_int(name: str, v: Any, minimum: int) -> None:
@@ -185,12 +294,22 @@ class TrainConfig:
             _check_int(name, getattr(self, name), 1)
         for name in ("seed", "eval_freq", "checkpoint_freq"):
             _check_int(name, getattr(self, name), 0)
+        from ntsmc_gym.apps.limits import max_n_envs
+
+        most, why = max_n_envs()
+        if self.n_envs > most:
+            raise ValueError(f"n_envs={self.n_envs}: at most {most} parallel environments "
+                             f"({why})")
         if self.episode_seconds is not None and not (
                 isinstance(self.episode_seconds, int | float) and self.episode_seconds > 0
                 and math.isfinite(self.episode_seconds)):
             raise ValueError(f"episode_seconds must be positive, got {self.episode_seconds!r}")
         if not str(self.out):
             raise ValueError("out (the output directory) is empty")
+        if self.resume is not None and Path(self.resume).is_dir():
+            raise ValueError(f"resume checkpoint {self.resume!r} is a directory: expected a "
+                             "checkpoint .zip file, e.g. <run>/checkpoints/step_<N>.zip or "
+                             "<run>/model.zip")
         if self.resume is not None and not Path(self.resume).is_file():
             raise ValueError(f"resume checkpoint {self.resume!r} does not exist")
         if not isinstance(self.hyperparams, dict):
@@ -203,7 +322,29 @@ class TrainConfig:
             json.dumps(self.hyperparams, allow_nan=False)
         except (TypeError, ValueError) as exc:
             raise ValueError(f"hyperparams must be plain JSON values ({exc})") from None
+        for name, value in self.hyperparams.items():
+            try:
+                check_hyperparam(self.algo, name, value)
+            except ValueError as exc:
+                raise ValueError(f"hyperparams[{name!r}]: {exc}") from None
         self.agent_spec(resolve=False)
+        hp = self.hyperparams_full()
+        if self.algo == "ppo" and int(hp["n_steps"]) * self.n_envs < 2:
+            raise ValueError(f"hyperparams: PPO's n_steps={hp['n_steps']} times n_envs="
+                             f"{self.n_envs} must be at least 2 (one rollout holds a batch)")
+        steps = self.episode_steps()
+        if self.action_repeat > steps:
+            raise ValueError(f"action_repeat={self.action_repeat} exceeds the {steps} control "
+                             "steps of an episode (episode_seconds x control_freq): the agent "
+                             "would decide once per episode or less")
+
+    def episode_steps(self) -> int:
+        """Control steps of one training episode (the env's ``max_steps``; ``ValueError``
+        naming a bad environment option)."""
+        from ntsmc_gym.envs.scenarios import ArmTrackingConfig
+
+        env = ArmTrackingConfig.from_scenario(self.scenario, **self.env_overrides())
+        return max(1, round(env.episode_seconds * env.control_freq))
 
     def env_overrides(self) -> dict[str, Any]:
         """Environment options besides robot and scenario (``make_env`` keywords)."""

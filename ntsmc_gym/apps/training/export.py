@@ -1,5 +1,5 @@
-"""Export a run's model into the package (``ntsmc_gym/baselines/<algo>``), and the table of
-the committed baselines.
+"""Export a run's model to a baseline directory (into the package's ``ntsmc_gym/baselines/<algo>``
+only when asked, ``into_package``), and the table of the committed baselines.
 
 ``export_baseline(run, dest)`` writes ``dest/model.zip`` (slimmed for inference: the
 optimizers' moment estimates are dropped, the policy is unchanged), ``model_obs_stats.json``,
@@ -54,18 +54,35 @@ class PreparedExport:
     model: Any
 
 
+def inside_package(path: str | os.PathLike) -> bool:
+    """Whether ``path`` (resolved, symlinks followed) is inside the installed package."""
+    target, package = Path(path).resolve(), PACKAGE_DIR.resolve()
+    return target == package or package in target.parents
+
+
 def prepare_export(run_dir: str | os.PathLike, dest: str | os.PathLike,
-                   which: str = "best_model") -> PreparedExport:
+                   which: str = "best_model", *, into_package: bool = False) -> PreparedExport:
     """Check an export and load its model (without unpickling), before writing anything.
+
+    ``dest`` inside the installed package (where the shipped agents and their manifest
+    live) is refused unless ``into_package`` (maintainers replacing a shipped agent).
 
     Raises:
         ValueError: ``which`` unknown; the model, its statistics or the run's record missing
-            or unreadable; the model not an SB3 model of the recorded algo; or ``dest`` not a
-            writable directory.
+            or unreadable; the model not an SB3 model of the recorded algo; ``dest`` not a
+            writable directory, or inside the package without ``into_package``.
     """
     if which not in WHICH:
         raise ValueError(f"which must be one of {list(WHICH)}, got {which!r}")
+    if inside_package(dest) and not into_package:
+        raise ValueError(f"destination {str(dest)!r} is inside the installed package "
+                         f"({str(PACKAGE_DIR)!r}): exporting there overwrites a shipped agent "
+                         "and rewrites its manifest; choose a directory of your own, or pass "
+                         "--into-package (maintainers) to replace it")
     run = Path(run_dir)
+    if run.is_file():
+        raise ValueError(f"run directory {str(run_dir)!r} is a file: expected the output "
+                         "directory of ntsmc-gym train (holding model.zip, best_model.zip)")
     if not run.is_dir():
         raise ValueError(f"run directory {str(run_dir)!r} does not exist")
     src = run / f"{which}.zip"
@@ -152,10 +169,10 @@ def write_export(prep: PreparedExport) -> Path:
 
 
 def export_baseline(run_dir: str | os.PathLike, dest: str | os.PathLike,
-                    which: str = "best_model") -> Path:
+                    which: str = "best_model", *, into_package: bool = False) -> Path:
     """Copy a run's ``which`` model (slimmed) and statistics to ``dest``; returns
-    ``dest/model.zip``. See the module docstring."""
-    return write_export(prepare_export(run_dir, dest, which))
+    ``dest/model.zip``. See the module docstring and :func:`prepare_export`."""
+    return write_export(prepare_export(run_dir, dest, which, into_package=into_package))
 
 
 def baselines_table(root: str | os.PathLike | None = None) -> str:

@@ -7,7 +7,10 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["check_seconds", "check_seed", "check_seeds", "parse_seeds"]
+from ntsmc_gym.apps.limits import MAX_SEED, MAX_SEEDS
+
+__all__ = ["MAX_SEED", "MAX_SEEDS", "check_seconds", "check_seed", "check_seeds",
+           "parse_seeds"]
 
 
 def check_seed(value: Any, name: str = "seed") -> int:
@@ -40,28 +43,38 @@ def check_seconds(value: Any, name: str = "episode_seconds") -> float:
     return float(value)
 
 
-def parse_seeds(text: str) -> tuple[int, ...]:
+
+
+def parse_seeds(text: str, max_count: int = MAX_SEEDS, max_seed: int = MAX_SEED
+                ) -> tuple[int, ...]:
     """``"1000,1001"`` or ``"100-109"`` (inclusive) or a mix -> seeds; ``ValueError`` naming
-    the bad item. (Command-line syntax; the values are checked by :func:`check_seeds`.)"""
+    the bad item: not an integer in ``0..max_seed``, a reversed range, or more than
+    ``max_count`` seeds (checked before a range is expanded). (Command-line syntax; the values,
+    distinct among others, are checked by :func:`check_seeds`.)"""
     out: list[int] = []
+    bad = (f"expected integers from 0 to {max_seed}, comma-separated, or a range A-B "
+           "(inclusive)")
     for item in str(text).replace(" ", ",").split(","):
         if not item:
             continue
         lo, sep, hi = item.partition("-")
         try:
-            if sep:
-                a, b = int(lo), int(hi)
-                if b < a:
-                    raise ValueError
-                out.extend(range(a, b + 1))
-            else:
-                out.append(int(item))
+            a, b = (int(lo), int(hi)) if sep else (int(item), int(item))
         except ValueError:
-            raise ValueError(f"bad seed {item!r} in {text!r}: expected integers >= 0, "
-                             "comma-separated, or a range A-B") from None
+            raise ValueError(f"bad seed {_cut(item)} in {_cut(text)}: {bad}") from None
+        if not 0 <= a <= b <= max_seed:
+            raise ValueError(f"bad seed {_cut(item)} in {_cut(text)}: {bad}")
+        if len(out) + (b - a + 1) > max_count:
+            raise ValueError(f"too many seeds in {_cut(text)}: at most {max_count}")
+        out.extend(range(a, b + 1))
     if not out:
-        raise ValueError(f"no seeds in {text!r}")
+        raise ValueError(f"no seeds in {_cut(text)}")
     return tuple(out)
+
+
+def _cut(text: str, limit: int = 60) -> str:
+    r = repr(str(text))
+    return r if len(r) <= limit else f"{r[:limit - 5]}...{r[-1]}"
 
 
 def resolve_config(cls: type, config: object, fields: dict) -> object:

@@ -27,6 +27,8 @@ __all__ = ["METRIC_KEYS", "NAIVE_ROW", "check_comparison", "compare_estimators",
 METRIC_KEYS = ("rmse_q", "rmse_dq", "cost_rmse", "mean_nis", "diverged")
 #: the row of the naive estimators the rmse cost is relative to
 NAIVE_ROW = "raw q / low-passed FD dq"
+#: largest factor of the mis-scaled rows (a variance off by more is no longer a tuning error)
+MAX_OFF_FACTOR = 1e6
 
 
 def _summary(metrics: list[dict[str, float]]) -> dict[str, float]:
@@ -102,8 +104,10 @@ def check_comparison(tuned: str | os.PathLike, others: Mapping[str, str | os.Pat
     seeds = check_seeds(seeds)
     check_seconds(episode_seconds)
     if isinstance(off_factor, bool) or not isinstance(off_factor, int | float) or not (
-            math.isfinite(off_factor) and off_factor > 0):
-        raise ValueError(f"off_factor={off_factor!r} must be a positive finite number")
+            math.isfinite(off_factor) and 1 < off_factor <= MAX_OFF_FACTOR):
+        raise ValueError(f"off_factor={off_factor!r} must be a number > 1 and <= "
+                         f"{MAX_OFF_FACTOR:g} (the mis-scaled rows multiply and divide the "
+                         "tuned variances by it)")
     paths = [os.fspath(tuned), *(os.fspath(p) for p in others.values())]
     for p in paths:
         load_tuned_covariances(p)

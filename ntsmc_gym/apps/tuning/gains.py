@@ -23,6 +23,7 @@ code: it is ``json.loads`` and type checks. Build the policy with
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import math
 import os
@@ -31,8 +32,8 @@ from typing import Any
 
 from ntsmc_gym.apps.outputs import atomic_write_json
 
-__all__ = ["GAINS_FORMAT", "OPTIONAL_KEYS", "REQUIRED_KEYS", "load_gains", "read_gains",
-           "save_gains", "validate_gains"]
+__all__ = ["GAINS_FORMAT", "OPTIONAL_KEYS", "REQUIRED_KEYS", "check_gains_values", "load_gains",
+           "read_gains", "save_gains", "validate_gains"]
 
 #: value of the ``format`` key
 GAINS_FORMAT = "ntsmc-gym-gains/1"
@@ -158,15 +159,67 @@ def read_gains(path: str | os.PathLike) -> dict[str, Any]:
         raise FileNotFoundError(f"gains file not found: {str(p)!r}")
     try:
         data = json.loads(p.read_text(encoding="utf-8"), parse_constant=_reject_constant)
-    except (json.JSONDecodeError, UnicodeDecodeError, ValueError) as exc:
+    except (UnicodeDecodeError, ValueError, RecursionError) as exc:
         raise ValueError(f"{p}: not a valid gains JSON file ({exc})") from None
     return validate_gains(data, str(p))
 
 
-def load_gains(path: str | os.PathLike) -> tuple[str, dict[str, Any]]:
-    """``(policy name, params)`` of a gains file, for ``make_policy(name, env, **params)``."""
+def load_gains(path: str | os.PathLike, robot: str | None = None
+               ) -> tuple[str, dict[str, Any]]:
+    """``(policy name, params)`` of a gains file, for ``make_policy(name, env, **params)``.
+
+    With ``robot`` the values also pass the policy's own checks on that robot
+    (:func:`check_gains_values`), so a bad gain names the file, not a later episode.
+    """
     data = read_gains(path)
+    if robot is not None:
+        p = Path(path)
+        stat = p.stat()
+        _checked_values(str(p), stat.st_mtime_ns, stat.st_size, str(robot))
     return data["policy"], dict(data["params"])
+
+
+def _probe_spec(robot: str) -> Any:
+    """A task contract for ``robot`` with measured velocities (no simulator is built)."""
+    import numpy as np
+
+    from ntsmc_gym.robots import load_robot
+    from ntsmc_gym.spec import ArmTaskSpec, NominalModelFactory
+
+    r = load_robot(robot)
+    n = r.n_joints
+    names = ("q", "dq", "q_ref", "dq_ref", "ddq_ref")
+    arm = np.zeros(n) if r.armature is None else np.asarray(r.armature, dtype=float)
+    physics_dt = 1e-3
+    return ArmTaskSpec(
+        robot=r.name, urdf_path=r.urdf_path, n_joints=n,
+        obs_layout={k: slice(i * n, (i + 1) * n) for i, k in enumerate(names)},
+        obs_dim=len(names) * n, control_dt=2e-3, physics_dt=physics_dt, max_steps=1,
+        torque_limits=r.torque_limits, joint_limits=r.joint_limits, home=r.home,
+        model_factory=NominalModelFactory(
+            r.urdf_path, physics_dt,
+            armature=tuple(float(x) for x in arm) if np.any(arm > 0) else None))
+
+
+def check_gains_values(policy: str, params: dict[str, Any], robot: str,
+                       where: str = "gains") -> None:
+    """Build ``policy`` with ``params`` for ``robot``: the same checks as ``make_policy``
+    (signs, ranges, per-joint lengths); ``ValueError`` naming ``where`` and the parameter."""
+    from ntsmc_gym.policies import POLICIES
+
+    cls, fixed = POLICIES[policy]
+    try:
+        cls(_probe_spec(robot), cls.config_class(**{**fixed, **params}))
+    except (ValueError, TypeError) as exc:
+        raise ValueError(f"{where}: key 'params' of policy {policy!r}: {exc}") from None
+
+
+@functools.lru_cache(maxsize=64)
+def _checked_values(path: str, mtime_ns: int, size: int, robot: str) -> None:
+    """:func:`check_gains_values` once per file version and robot (every episode loads the
+    file)."""
+    data = read_gains(path)
+    check_gains_values(data["policy"], dict(data["params"]), robot, path)
 
 
 def save_gains(path: str | os.PathLike, data: dict[str, Any]) -> dict[str, Any]:
