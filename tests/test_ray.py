@@ -153,7 +153,7 @@ def test_episode_that_raises_is_reported_with_policy_scenario_seed(ray, tmp_path
 
     missing = str(tmp_path / "no_such_model.zip")
     task = EpisodeTask(missing, "nominal", 11, EvalSettings(episode_seconds=0.1))
-    with pytest.raises(TaskFailed, match=r"scenario='nominal', seed=11") as exc:
+    with pytest.raises(TaskFailed, match=r"scenario='nominal', seeds=\(11,\)") as exc:
         run_tasks([task], backend="ray")
     assert "no_such_model.zip" in str(exc.value)
 

@@ -90,11 +90,12 @@ def check_address(address: object) -> str | None:
 
 def describe_task(task: object) -> str:
     """A short name of ``task`` for error messages: its ``describe()`` if it has one, else
-    its ``policy``/``scenario``/``seed`` fields where present, else its (shortened) repr."""
+    its ``policy``/``scenario``/``seed``/``seeds`` fields where present, else its (shortened)
+    repr."""
     hook = getattr(task, "describe", None)
     if callable(hook):
         return str(hook())
-    fields = [f"{k}={getattr(task, k)!r}" for k in ("policy", "scenario", "seed")
+    fields = [f"{k}={getattr(task, k)!r}" for k in ("policy", "scenario", "seed", "seeds")
               if hasattr(task, k)]
     if fields:
         return "(" + ", ".join(fields) + ")"

@@ -7,8 +7,12 @@ short average), so the settling time is the planned duration unless the held err
 the band; effort and chattering cover the steps run.
 
 :func:`run_tasks` runs a list of :class:`EpisodeTask` serially or in processes
-(:func:`ntsmc_gym.apps.jobs.run_jobs`); every task builds its own env and a fresh policy, so
-the metrics do not depend on the number of workers (only ``step_time_us``, a timing, does).
+(:func:`ntsmc_gym.apps.jobs.run_jobs`). Consecutive tasks of the same policy, scenario and
+settings are grouped into :class:`BatchTask` s of at most ``batch`` episodes, each run in one
+vector env (:func:`ntsmc_gym.rollout.make_vector_env`, B rows in lockstep, a batched observer
+and one predictor whose per-row memory is reset at every episode start): every episode equals
+the same seed run alone, so the metrics depend neither on the number of workers nor on the
+batch size (only ``step_time_us``, a timing, does). A batch never mixes policies.
 """
 
 from __future__ import annotations
@@ -21,7 +25,8 @@ import gymnasium as gym
 import numpy as np
 
 from ntsmc_gym.apps.jobs import run_jobs
-from ntsmc_gym.rollout import EpisodeTrace, rollout
+from ntsmc_gym.apps.limits import DEFAULT_BATCH, MAX_BATCH_SECONDS
+from ntsmc_gym.rollout import EpisodeTrace, make_vector_env, rollout
 from ntsmc_gym.rollout import make_env as rollout_make_env
 
 from . import metrics as M
@@ -29,14 +34,20 @@ from .predictors import make_predictor, resolve_gains
 from .stats import summarize  # noqa: F401 - re-exported for plots and summary
 
 __all__ = [
+    "DEFAULT_BATCH",
+    "MAX_BATCH_SECONDS",
+    "BatchTask",
     "EpisodeTask",
     "EpisodeTrace",
     "EvalSettings",
     "episode_metrics",
     "make_env",
+    "run_batch",
     "run_task",
     "run_tasks",
 ]
+
+
 
 
 @dataclass(frozen=True)
@@ -154,11 +165,96 @@ def run_task(task: EpisodeTask) -> tuple[dict[str, Any], EpisodeTrace | None]:
     return metrics, (tr if task.keep_trace else None)
 
 
+@dataclass(frozen=True)
+class BatchTask:
+    """Episodes of one policy on one scenario, run B at a time in one vector env.
+
+    ``keep`` (one flag per seed) says which traces to return."""
+
+    policy: str
+    scenario: str
+    seeds: tuple[int, ...]
+    settings: EvalSettings
+    keep: tuple[bool, ...]
+    label: str | None = None
+
+
+def run_batch(task: BatchTask) -> list[tuple[dict[str, Any], EpisodeTrace | None]]:
+    """Build one vector env of ``len(task.seeds)`` rows (the single env for one seed) and one
+    predictor, run every seed (:func:`ntsmc_gym.rollout.rollout`), return ``(metrics, trace
+    or None)`` per seed."""
+    kw = task.settings.env_kwargs(task.scenario)
+    robot, scenario = kw.pop("robot"), kw.pop("scenario")
+    if len(task.seeds) == 1:
+        venv = make_env(task.scenario, task.settings)
+    else:
+        venv = make_vector_env(robot, scenario, task.settings.observer,
+                               num_envs=len(task.seeds), **kw)
+    try:
+        params, source = resolve_gains(task.policy, task.settings.robot, task.scenario,
+                                       task.settings.gains)
+        predictor = make_predictor(task.policy, venv, params)
+        traces = rollout(venv, predictor, list(task.seeds), policy=task.label or task.policy,
+                         scenario=task.scenario)
+    finally:
+        venv.close()
+    out = []
+    for tr, keep in zip(traces, task.keep, strict=True):
+        metrics = episode_metrics(tr, task.settings.delta)
+        metrics["gains"] = source
+        out.append((metrics, tr if keep else None))
+    return out
+
+
+def _batches(tasks: Sequence[EpisodeTask], batch: int, workers: int) -> list[BatchTask]:
+    """Runs of consecutive tasks with the same policy, scenario, settings and label, cut into
+    near-equal batches of at most ``batch`` seeds (smaller when that keeps ``workers`` busy)."""
+    runs: list[list[EpisodeTask]] = []
+    for t in tasks:
+        key = (t.policy, t.scenario, t.settings, t.label)
+        if runs and (runs[-1][0].policy, runs[-1][0].scenario, runs[-1][0].settings,
+                     runs[-1][0].label) == key:
+            runs[-1].append(t)
+        else:
+            runs.append([t])
+    size = batch
+    if workers > 1 and len(runs) < workers:  # few runs: split them so every worker has work
+        size = max(1, min(batch, -(-max(len(r) for r in runs) * len(runs) // workers)))
+    out = []
+    for run in runs:
+        parts = -(-len(run) // size)
+        step = -(-len(run) // parts)
+        for i in range(0, len(run), step):
+            chunk = run[i: i + step]
+            first = chunk[0]
+            out.append(BatchTask(first.policy, first.scenario, tuple(t.seed for t in chunk),
+                                 first.settings, tuple(t.keep_trace for t in chunk),
+                                 first.label))
+    return out
+
+
 def run_tasks(tasks: Sequence[EpisodeTask], workers: int | None = 1,
               progress: Callable[[int, int], None] | None = None, *, backend: str = "local",
-              address: str | None = None
+              address: str | None = None, batch: int = DEFAULT_BATCH
               ) -> list[tuple[dict[str, Any], EpisodeTrace | None]]:
-    """Run ``tasks`` (results in task order, independent of ``workers`` and of ``backend``,
-    ``"local"`` processes or ``"ray"`` tasks at ``address``; see
-    :func:`ntsmc_gym.apps.jobs.run_jobs`)."""
-    return run_jobs(run_task, tasks, workers, progress, backend=backend, address=address)
+    """Run ``tasks`` in batches of at most ``batch`` episodes (see the module doc); results
+    in task order, independent of ``workers``, ``batch`` and ``backend`` (``"local"``
+    processes or ``"ray"`` tasks at ``address``; :func:`ntsmc_gym.apps.jobs.run_jobs`).
+    ``progress(done, total)`` counts episodes."""
+    if isinstance(batch, bool) or not isinstance(batch, int) or batch < 1:
+        raise ValueError(f"batch must be a positive integer, got {batch!r}")
+    if not tasks:
+        return []
+    seconds = max(float(t.settings.episode_seconds or 4.0) for t in tasks)
+    batch = max(1, min(batch, int(MAX_BATCH_SECONDS // seconds)))
+    batches = _batches(tasks, batch, int(workers or 1))
+    sizes = [len(b.seeds) for b in batches]
+    done_at = np.cumsum(sizes)
+
+    def count(done: int, total: int) -> None:
+        if progress is not None:
+            progress(int(done_at[done - 1]) if done else 0, int(done_at[-1]))
+
+    results = run_jobs(run_batch, batches, workers, count if progress else None,
+                       backend=backend, address=address)
+    return [r for part in results for r in part]

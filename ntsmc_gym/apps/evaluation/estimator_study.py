@@ -24,7 +24,7 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from typing import Any
 
-from .episodes import EpisodeTask, EvalSettings, run_tasks
+from .episodes import DEFAULT_BATCH, EpisodeTask, EvalSettings, run_tasks
 from .stats import summarize
 
 __all__ = ["STUDY_METRICS", "estimator_rows", "estimator_study", "estimator_study_markdown"]
@@ -54,9 +54,10 @@ def estimator_rows(robot: str, scenario: str) -> dict[str, str]:
 
 def estimator_study(scenarios: Sequence[str], policies: Sequence[str], seeds: Sequence[int],
                     robot: str = "puma560", episode_seconds: float | None = None,
-                    workers: int = 1, progress: Callable[[int, int], None] | None = None
-                    ) -> dict[str, Any]:
-    """Run every (scenario, estimator row, policy, seed) episode; aggregate over seeds.
+                    workers: int = 1, progress: Callable[[int, int], None] | None = None,
+                    batch: int = DEFAULT_BATCH) -> dict[str, Any]:
+    """Run every (scenario, estimator row, policy, seed) episode (the seeds of one
+    (scenario, estimator, policy) ``batch`` at a time in lockstep); aggregate over seeds.
 
     Returns:
         ``{"rows": [{"scenario", "estimator", "policy", "n", "terminated",
@@ -76,7 +77,7 @@ def estimator_study(scenarios: Sequence[str], policies: Sequence[str], seeds: Se
                 for seed in seeds:
                     tasks.append(EpisodeTask(policy, scenario, int(seed), settings))
                     keys.append((scenario, est, policy))
-    results = run_tasks(tasks, workers, progress)
+    results = run_tasks(tasks, workers, progress, batch=batch)
     groups: dict[tuple[str, str, str], list[dict[str, Any]]] = {}
     episodes = []
     for key, (metrics, _) in zip(keys, results, strict=True):

@@ -19,7 +19,7 @@ from ntsmc_gym.apps.outputs import OutputSet, atomic_write_text
 from ntsmc_gym.rollout import EpisodeTrace, rollout
 from ntsmc_gym.spec import task_spec
 
-from .episodes import EpisodeTask, EvalSettings, make_env, run_tasks
+from .episodes import DEFAULT_BATCH, EpisodeTask, EvalSettings, make_env, run_tasks
 from .files import write_csv, write_json
 from .predictors import describe_policy, make_predictor, resolve_gains, validate_policy_name
 from .report import git_revision, markdown_report
@@ -127,13 +127,14 @@ def evaluate_command(policy: str, scenario: str, episodes: int, seed: int,
                      out: str | Path | OutputSet, settings: EvalSettings, workers: int = 1,
                      render: bool = False,
                      command: str = "", quiet: bool = False, check: bool = True,
-                     backend: str = "local", address: str | None = None
-                     ) -> list[dict[str, Any]]:
+                     backend: str = "local", address: str | None = None,
+                     batch: int = DEFAULT_BATCH) -> list[dict[str, Any]]:
     """Evaluate one policy on one scenario over seeds ``seed .. seed+episodes-1``; writes the
     output set ``out`` (a directory or an :class:`OutputSet`): ``report.md``,
     ``results.csv``, ``results.json``, the plots (and ``episode.gif`` with ``render``).
     ``check=False`` skips :func:`check_inputs` (the caller ran it). ``backend``/``address``:
-    where the episodes run (:func:`~ntsmc_gym.apps.jobs.make_pool`)."""
+    where the episodes run (:func:`~ntsmc_gym.apps.jobs.make_pool`); ``batch``: episodes in
+    lockstep per process (results do not depend on it)."""
     if check:
         check_inputs([policy], [scenario], seed, settings)
     output = out if isinstance(out, OutputSet) else OutputSet(out, command="evaluate")
@@ -144,7 +145,7 @@ def evaluate_command(policy: str, scenario: str, episodes: int, seed: int,
     revision = git_revision()
     t0 = time.perf_counter()
     res = run_tasks(tasks, workers, progress=None if quiet else _progress(f"evaluate {label}"),
-                    backend=backend, address=address)
+                    backend=backend, address=address, batch=batch)
     rows = [m for m, _ in res]
     summary = summary_table(rows, [label], [scenario])
     with output as staging:
@@ -163,7 +164,8 @@ def evaluate_command(policy: str, scenario: str, episodes: int, seed: int,
                                  images, workers, revision)
         atomic_write_text(staging / "report.md", report + "\n")
         write_json({"command": command, "policy": policy, "scenario": scenario, "seeds": seeds,
-                    "settings": _settings_dict(settings), "wall_time_s": wall, "rows": rows,
+                    "settings": _settings_dict(settings), "batch": batch, "wall_time_s": wall,
+                    "rows": rows,
                     "summary": summary[scenario][label],
                     "files": ["report.md", "results.csv", *images[scenario]]},
                    staging / "results.json")
@@ -181,12 +183,14 @@ def evaluate_command(policy: str, scenario: str, episodes: int, seed: int,
 def compare_command(policies: Sequence[str], scenarios: Sequence[str], episodes: int, seed: int,
                     out: str | Path | OutputSet, settings: EvalSettings,
                     workers: int = 1, command: str = "", quiet: bool = False, check: bool = True,
-                    backend: str = "local", address: str | None = None
-                    ) -> list[dict[str, Any]]:
+                    backend: str = "local", address: str | None = None,
+                    batch: int = DEFAULT_BATCH) -> list[dict[str, Any]]:
     """Every policy on every scenario with the same seeds; writes the output set ``out`` (a
     directory or an :class:`OutputSet`): ``report.md``, ``results.csv``, ``results.json`` and
     the PNGs. ``check=False`` skips :func:`check_inputs` (the caller ran it).
-    ``backend``/``address``: where the episodes run (:func:`~ntsmc_gym.apps.jobs.make_pool`)."""
+    ``backend``/``address``: where the episodes run (:func:`~ntsmc_gym.apps.jobs.make_pool`);
+    ``batch``: episodes of one (policy, scenario) in lockstep per process (results do not
+    depend on it)."""
     if check:
         check_inputs(policies, scenarios, seed, settings)
     output = out if isinstance(out, OutputSet) else OutputSet(out, command="compare")
@@ -198,7 +202,7 @@ def compare_command(policies: Sequence[str], scenarios: Sequence[str], episodes:
     revision = git_revision()
     t0 = time.perf_counter()
     res = run_tasks(tasks, workers, progress=None if quiet else _progress("compare"),
-                    backend=backend, address=address)
+                    backend=backend, address=address, batch=batch)
     rows = [m for m, _ in res]
     summary = summary_table(rows, labels, scenarios)
     with output as staging:
@@ -218,7 +222,8 @@ def compare_command(policies: Sequence[str], scenarios: Sequence[str], episodes:
                                  images, workers, revision)
         atomic_write_text(staging / "report.md", report + "\n")
         write_json({"command": command, "policies": list(policies), "scenarios": list(scenarios),
-                    "seeds": seeds, "settings": _settings_dict(settings), "wall_time_s": wall,
+                    "seeds": seeds, "settings": _settings_dict(settings), "batch": batch,
+                    "wall_time_s": wall,
                     "rows": rows, "summary": summary}, staging / "results.json")
     if not quiet:
         for sc in scenarios:

@@ -43,9 +43,9 @@ class _Periodic(BaseCallback):
 
 class PeriodicEvaluation(_Periodic):
     """Every ``cfg.eval_freq`` steps: roll the current model out on the evaluation seeds
-    (:func:`~.evaluation.evaluate_predictor`, a ``make_env`` env, the agent run by
-    :class:`~.agent.AgentPredictor` with the current observation statistics, exactly as
-    ``evaluate`` will run it), append to ``out/evaluations.json``, and save
+    (:func:`~.evaluation.evaluate_predictor` on a vector env of one row per seed, the agent
+    run by :class:`~.agent.AgentPredictor` with the current observation statistics, exactly
+    as ``evaluate`` will run it), append to ``out/evaluations.json``, and save
     ``out/best_model.zip`` (+ its statistics and agent record) on a new best (lowest mean
     tracking RMSE). Also logs ``eval/*`` to TensorBoard."""
 
@@ -59,11 +59,12 @@ class PeriodicEvaluation(_Periodic):
         self._env: Any = None
 
     def _on_training_start(self) -> None:
-        from ntsmc_gym.rollout import make_env
+        from ntsmc_gym.rollout import make_vector_env
 
-        if self._env is None:
-            self._env = make_env(self.cfg.robot, self.cfg.scenario, self.cfg.observer,
-                                 **self.cfg.env_overrides())
+        if self._env is None:  # the evaluation seeds run in lockstep, one row each
+            self._env = make_vector_env(self.cfg.robot, self.cfg.scenario, self.cfg.observer,
+                                        num_envs=len(self.history.seeds),
+                                        **self.cfg.env_overrides())
 
     def _fire(self) -> None:
         from .agent import AgentPredictor

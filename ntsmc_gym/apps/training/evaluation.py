@@ -88,13 +88,13 @@ class EvalResult:
 
 
 def evaluate_predictor(env: Any, predictor: Any, seeds: Sequence[int]) -> EvalResult:
-    """Run one :func:`~ntsmc_gym.rollout.rollout` per seed on ``env`` and summarize."""
+    """Run one episode per seed on ``env`` (:func:`~ntsmc_gym.rollout.rollout`: one after
+    the other on a single env, in lockstep on a vector env) and summarize."""
     from ntsmc_gym.apps.evaluation import episode_metrics
     from ntsmc_gym.rollout import rollout
 
     returns, rmse, lengths, terminated = [], [], [], []
-    for seed in seeds:
-        trace = rollout(env, predictor, int(seed), policy="training-eval")
+    for trace in rollout(env, predictor, [int(s) for s in seeds], policy="training-eval"):
         returns.append(float(np.sum(trace.rewards)))
         rmse.append(float(episode_metrics(trace)["rmse"]))
         lengths.append(trace.n_steps)

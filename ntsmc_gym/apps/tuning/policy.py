@@ -212,44 +212,68 @@ class PolicyTuningCost:
                              f"got {x.shape}")
         return {g.field: g.value(v) for g, v in zip(self.space, x, strict=True)}
 
-    def env(self) -> gym.Env:
+    def env(self, batch: int | None = None) -> gym.Env:
         """This process's training env (built on first use; raises ``ValueError`` for a bad
-        robot, scenario, observer or option)."""
-        from ntsmc_gym.rollout import make_env
+        robot, scenario, observer or option): the single env, or with ``batch`` a vector env
+        of that many rows (:func:`ntsmc_gym.rollout.make_vector_env`)."""
+        from ntsmc_gym.rollout import make_env, make_vector_env
 
         c = self.config
         key = json.dumps([c.robot, c.scenario, c.observer, c.episode_seconds,
-                          sorted(c.env_overrides.items())], default=repr)
+                          sorted(c.env_overrides.items()), batch], default=repr)
         if key not in _ENV_CACHE:
             _release_env()
-            _ENV_CACHE[key] = make_env(c.robot, c.scenario, c.observer,
-                                       episode_seconds=c.episode_seconds, **c.env_overrides)
+            if batch is None:
+                _ENV_CACHE[key] = make_env(c.robot, c.scenario, c.observer,
+                                           episode_seconds=c.episode_seconds,
+                                           **c.env_overrides)
+            else:
+                _ENV_CACHE[key] = make_vector_env(c.robot, c.scenario, c.observer,
+                                                  num_envs=batch,
+                                                  episode_seconds=c.episode_seconds,
+                                                  **c.env_overrides)
         return _ENV_CACHE[key]
 
-    def episode_costs(self, params: Mapping[str, Any]) -> list[float]:
-        """``RMSE + λ·chattering/τmax`` (rad) of each training seed with these gains."""
+    def _cost(self, trace: Any) -> float:
         from ntsmc_gym.apps.evaluation.metrics import chattering_normalized, rmse
+
+        e = trace.q - trace.q_ref
+        if trace.terminated or not bool(np.all(np.isfinite(e))):
+            return FAILED_EPISODE_COST
+        rough = chattering_normalized(trace.tau, trace.dt, trace.torque_limits)
+        return min(rmse(e) + self.config.chattering_weight * rough, FAILED_EPISODE_COST)
+
+    def episode_costs(self, params: Mapping[str, Any]) -> list[float]:
+        """``RMSE + λ·chattering/τmax`` (rad) of each training seed with these gains.
+
+        The seeds run as one batch (a vector env of one row per seed, episodes equal to the
+        seeds run alone); if the batch fails numerically (a law producing a non-finite
+        torque), the seeds are run one by one so that only the failing ones cost
+        :data:`FAILED_EPISODE_COST`."""
         from ntsmc_gym.policies import make_policy
         from ntsmc_gym.rollout import rollout
 
+        seeds = list(self.config.seeds)
+        if len(seeds) > 1:
+            venv = self.env(len(seeds))
+            policy = make_policy(self.config.policy, venv, **params)
+            try:
+                with np.errstate(all="ignore"):
+                    traces = rollout(venv, policy, seeds, policy=self.config.policy)
+                return [self._cost(tr) for tr in traces]
+            except (FloatingPointError, ValueError):
+                pass  # one row's law failed: find which, one seed at a time
         env = self.env()
         out = []
-        for seed in self.config.seeds:
+        for seed in seeds:
             policy = make_policy(self.config.policy, env, **params)
             try:
                 with np.errstate(all="ignore"):
                     trace = rollout(env, policy, seed, policy=self.config.policy)
-            except FloatingPointError:  # the law produced a non-finite torque
+            except (FloatingPointError, ValueError):  # the law produced a non-finite torque
                 out.append(FAILED_EPISODE_COST)
                 continue
-            e = trace.q - trace.q_ref
-            ok = not trace.terminated and bool(np.all(np.isfinite(e)))
-            if not ok:
-                out.append(FAILED_EPISODE_COST)
-                continue
-            rough = chattering_normalized(trace.tau, trace.dt, trace.torque_limits)
-            out.append(min(rmse(e) + self.config.chattering_weight * rough,
-                           FAILED_EPISODE_COST))
+            out.append(self._cost(trace))
         return out
 
     def evaluate(self, params: Mapping[str, Any]) -> float:
