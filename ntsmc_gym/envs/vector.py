@@ -374,10 +374,9 @@ class ArmTrackingVectorEnv(VectorEnv):
             _step_simulation(physicsClientId=c)
             states.append([x[:2] for x in _joint_states(body, ids, physicsClientId=c)])
         qdq = np.array(states)  # (k, n, 2)
-        q_new, dq_new = qdq[:, :, 0].copy(), qdq[:, :, 1].copy()
-        for k, p in enumerate(plants):  # rows of new arrays, never written again
-            p.q, p.dq = q_new[k], dq_new[k]
-        return q_new, dq_new
+        # the plants' own q/dq are set only where a plant method reads them (the slow
+        # friction path); the batch holds the state
+        return qdq[:, :, 0].copy(), qdq[:, :, 1].copy()
 
     def _friction_step(self, plants: list, tau: np.ndarray, q: np.ndarray,
                        dq: np.ndarray) -> np.ndarray:
@@ -386,21 +385,29 @@ class ArmTrackingVectorEnv(VectorEnv):
         check elementwise); the others, and those whose check fails, take
         :meth:`ArmPlant.acceleration` (the single env's decisions, in its order)."""
         total = tau - np.copysign(self._coulomb, dq)
-        acc = np.empty_like(tau)
-        slide = np.array([p._pattern == "slide" for p in plants])
-        for k in np.flatnonzero(slide):
-            p = plants[k]
-            acc[k] = _aba(p.model, p._data, q[k], dq[k], total[k])
+        slide = [p._pattern == "slide" for p in plants]
+        if all(slide):  # the common case: one ABA per row, nothing else per row
+            acc = np.array([_aba(p.model, p._data, qk, vk, tk)
+                            for p, qk, vk, tk in zip(plants, q, dq, total, strict=True)])
+        else:
+            acc = np.zeros_like(tau)
+            for k in np.flatnonzero(slide):
+                p = plants[k]
+                acc[k] = _aba(p.model, p._data, q[k], dq[k], total[k])
+        slide = np.array(slide)
         keep = dq * (dq + self._dt * acc)
         if not self._all_rub:
             keep = np.where(self._slides, keep, np.inf)
-        slow = ~(slide & (keep.min(axis=1) > 0.0))
-        for k in np.flatnonzero(slide & ~slow):
-            plants[k]._f = (total[k], tau[k])  # as acceleration() leaves it (warm start)
-        if slow.any():
+        ok = slide & (keep.min(axis=1) > 0.0)
+        for p, t_k, tau_k, ok_k in zip(plants, total, tau, ok.tolist(), strict=True):
+            if ok_k:  # as acceleration() leaves it (the warm start of its own solver)
+                p._f = (t_k, tau_k)
+        if not ok.all():
             total = total.copy()
-            for k in np.flatnonzero(slow):
-                acc[k], total[k] = plants[k].acceleration(tau[k])
+            for k in np.flatnonzero(~ok):
+                p = plants[k]
+                p.q, p.dq = q[k], dq[k]
+                acc[k], total[k] = p.acceleration(tau[k])
         if self._rotor:
             return total - self._armature * acc
         return total

@@ -14,7 +14,8 @@ Gymnasium wrappers users step through) at ``control_freq == physics_freq``, so b
 physics step per call; the ``nominal`` scenario is measured too. The action holds the arm near
 home with the nominal gravity torque (task spec: ``nominal_model().gravity(home) /
 torque_limits``), so the loop times the env and nothing else. Best of ``repeats``,
-interleaved. Goal: env >= 60 % of raw.
+interleaved. Goal: env >= 60 % of raw. Beside it: the vector env (``--batch`` rows of
+``full``, same action per row), in arm-steps per second.
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ import time
 
 import numpy as np
 
-from ntsmc_gym.apps.commands._common import RATE, REPEATS, TIMED_STEPS
+from ntsmc_gym.apps.commands._common import BATCH, RATE, REPEATS, TIMED_STEPS
 from ntsmc_gym.apps.errors import user_errors
 
 from .report import emit, summary
@@ -98,6 +99,34 @@ def _env_rate(robot: str, scenario: str, physics_freq: int, steps: int) -> float
         env.close()
 
 
+def _vector_rate(robot: str, scenario: str, physics_freq: int, steps: int, batch: int) -> float:
+    """Arm-steps per second of ``ArmTrackingVectorEnv.step`` with ``batch`` rows (the reset
+    is not timed): ``steps`` arm-steps in all, ``steps / batch`` batched steps."""
+    import gymnasium as gym
+
+    import ntsmc_gym
+    from ntsmc_gym.spec import task_spec
+
+    calls = max(1, steps // batch)
+    venv = gym.make_vec(ntsmc_gym.ENV_ID, num_envs=batch,
+                        vectorization_mode="vector_entry_point", robot=robot, scenario=scenario,
+                        physics_freq=physics_freq, control_freq=physics_freq,
+                        episode_seconds=(calls + 1) / physics_freq)
+    try:
+        spec = task_spec(venv)
+        hold = spec.nominal_model().gravity(spec.home) / spec.torque_limits
+        action = np.tile(np.clip(hold, -1.0, 1.0).astype(np.float32), (batch, 1))
+        venv.reset(seed=0)
+        elapsed = 0.0
+        for _ in range(calls):
+            start = time.perf_counter()
+            venv.step(action)
+            elapsed += time.perf_counter() - start
+        return calls * batch / elapsed
+    finally:
+        venv.close()
+
+
 def _robot_files(robot: str, physics_freq: int) -> tuple[str, tuple[str, ...], np.ndarray]:
     """The task's URDF (spec), the names of its actuated joints and their rotor inertia (the
     env's public ``robot`` description), from one env built and closed."""
@@ -124,17 +153,22 @@ def main(argv: list[str] | None = None) -> int:
                         help=f"timed steps per repeat, {TIMED_STEPS.text} (5000)")
     parser.add_argument("--repeats", type=REPEATS, default=3,
                         help=f"best of N, interleaved, {REPEATS.text} (3)")
+    parser.add_argument("--batch", type=BATCH, default=16,
+                        help=f"rows of the vector env measured beside the single env, "
+                             f"{BATCH.text} (16)")
     parser.add_argument("--json", action="store_true", help="print the results as JSON")
     args = parser.parse_args(argv)
     if args.steps < 1 or args.repeats < 1 or args.physics_freq < 1:
         parser.error("--steps, --repeats and --physics-freq must be >= 1")
     urdf, joints, armature = user_errors(_robot_files, args.robot, args.physics_freq)
-    raw, full, nominal = [], [], []
+    raw, full, nominal, vector = [], [], [], []
     for _ in range(args.repeats):  # interleaved: machine noise hits all alike
         raw.append(_raw_rate(urdf, joints, armature, 1.0 / args.physics_freq, args.steps))
         full.append(_env_rate(args.robot, "full", args.physics_freq, args.steps))
         nominal.append(_env_rate(args.robot, "nominal", args.physics_freq, args.steps))
-    r_raw, r_full, r_nom = max(raw), max(full), max(nominal)
+        vector.append(_vector_rate(args.robot, "full", args.physics_freq, args.steps,
+                                   args.batch))
+    r_raw, r_full, r_nom, r_vec = max(raw), max(full), max(nominal), max(vector)
     result = {
         "benchmark": "env", "robot": args.robot, "physics_freq": args.physics_freq,
         "control_freq": args.physics_freq, "steps": args.steps, "repeats": args.repeats,
@@ -143,11 +177,16 @@ def main(argv: list[str] | None = None) -> int:
         "ratio_env_over_raw": round(r_full / r_raw, 3),
         "env_nominal_steps_per_s": round(r_nom, 1),
         "ratio_env_nominal_over_raw": round(r_nom / r_raw, 3),
+        "vector_batch": args.batch,
+        "vector_full_arm_steps_per_s": round(r_vec, 1),
+        "ratio_vector_over_raw": round(r_vec / r_raw, 3),
         "goal_ratio": GOAL_RATIO,
     }
     text = "\n".join([
         f"env.step, nominal scenario = {r_nom:.1f} steps/s "
         f"({r_nom / r_raw:.3f} of raw)",
+        f"vector env, full scenario, B = {args.batch} = {r_vec:.1f} arm-steps/s "
+        f"({r_vec / r_raw:.3f} of raw, {r_vec / r_full:.2f}x the single env)",
         summary(f"env.step, full scenario ({args.robot}, {args.physics_freq} Hz)", r_full,
                 "raw PyBullet step with rotor terms (M, h, solve), same URDF", r_raw,
                 "steps/s",
