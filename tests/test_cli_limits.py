@@ -32,7 +32,7 @@ def _exit_2(argv, capsys) -> str:
     (["evaluate", "--policy", "pd", "--episode-seconds", "1e9"], ["--episode-seconds", "600"]),
     (["evaluate", "--policy", "pd", "--episodes", "100000000"], ["--episodes", "1000"]),
     (["train", "--algo", "sac", "--timesteps", "9", "--out", "x", "--n-envs", "100000"],
-     ["--n-envs", "open-file limit"]),
+     ["--n-envs", "rows of one vector env"]),
     (["train", "--algo", "sac", "--timesteps", "9", "--out", "x", "--action-repeat", "1000000"],
      ["--action-repeat", "1000"]),
     (["tune-ukf", "--episode-seconds", "1e308"], ["--episode-seconds"]),

@@ -1,15 +1,15 @@
 """Limits of the applications, some machine-dependent (standard library only, cheap to import).
 
-``--workers`` and ``--n-envs`` are bounded by what this machine can hold: processes per CPU
-core, and open files (``RLIMIT_NOFILE``) for the pipes of the training environments.
+``--workers`` is bounded by processes per CPU core; ``--n-envs`` (rows of one vector env in
+the trainer's process) by memory.
 """
 
 from __future__ import annotations
 
 import os
 
-__all__ = ["DEFAULT_BATCH", "FILES_PER_ENV", "MAX_BATCH_SECONDS", "MAX_SEED", "MAX_SEEDS",
-           "cpu_cores", "max_n_envs", "max_workers"]
+__all__ = ["DEFAULT_BATCH", "MAX_BATCH_SECONDS", "MAX_SEED", "MAX_SEEDS",
+           "MAX_TRAINING_ROWS", "cpu_cores", "max_n_envs", "max_workers"]
 
 #: the largest seed of the command line (NumPy's legacy seeding, which SB3 uses, takes 32
 #: bits; room is left for per-env and per-episode offsets), and the most seeds in one list
@@ -23,9 +23,6 @@ DEFAULT_BATCH = 16
 #: trace is kept in memory (about 0.6 kB per control step at 500 Hz: 2400 s ~ 0.7 GB)
 MAX_BATCH_SECONDS = 2400.0
 
-#: open files one ``SubprocVecEnv`` worker costs its parent (its pipe, the process sentinel
-#: and spawn's own pipes while it starts), with room to spare
-FILES_PER_ENV = 8
 #: processes per CPU core (``--workers``, ``--n-envs``): more only queue for the cores and
 #: multiply the memory (each process holds its own simulator and models)
 PER_CORE = 4
@@ -45,24 +42,12 @@ def max_workers() -> tuple[int, str]:
     return max(4, PER_CORE * cores), f"{PER_CORE} per CPU core, {cores} cores"
 
 
-def open_file_limit() -> int | None:
-    """The soft ``RLIMIT_NOFILE`` of this process (``None``: unlimited or unknown)."""
-    try:
-        import resource
-
-        soft, _ = resource.getrlimit(resource.RLIMIT_NOFILE)
-    except (ImportError, OSError, ValueError):  # pragma: no cover - not POSIX
-        return None
-    return None if soft < 0 or soft == resource.RLIM_INFINITY else int(soft)
+#: rows of the training vector env (``train --n-envs``): one process holds them all, no file
+#: descriptors each, about 30 MB of memory each (measured: 64 rows took 1.85 GB)
+MAX_TRAINING_ROWS = 64
 
 
 def max_n_envs() -> tuple[int, str]:
-    """The most parallel training environments and why: ``PER_CORE`` per CPU core, and what
-    the open-file limit leaves (``FILES_PER_ENV`` each) after 64 files for the rest."""
-    by_cores, why = max_workers()
-    soft = open_file_limit()
-    if soft is None:
-        return by_cores, why
-    by_files = max(1, (soft - 64) // FILES_PER_ENV)
-    return min(by_cores, by_files), f"{why}; the open-file limit (ulimit -n) {soft} allows " \
-                                     f"{by_files}"
+    """The most training environments and why: they are rows of one vector env in the
+    trainer's process (``AgentVecEnv``), so memory, not cores or open files, bounds them."""
+    return MAX_TRAINING_ROWS, "rows of one vector env in this process, about 30 MB each"

@@ -157,32 +157,44 @@ class TrackingFeatures:
             np.nan_to_num(out, copy=False, nan=0.0, posinf=c.clip, neginf=-c.clip)
         return out
 
-    def advance(self, obs: np.ndarray, actions: np.ndarray | None,
-                start: np.ndarray) -> np.ndarray:
+    def advance(self, obs: np.ndarray, actions: np.ndarray | None, start: np.ndarray,
+                idle: np.ndarray | None = None) -> np.ndarray:
         """Features (B, dim) of a batch: rows of ``start`` (B,) bool begin an episode
-        (integral and action zeroed, ``actions`` ignored there), the others had ``actions``
-        (B, n) sent during the last control period. The batch size may change only at a
-        step where every row starts."""
+        (integral and action zeroed, ``actions`` ignored there), rows of ``idle`` (B,) bool
+        (default none) are left untouched (integral and last action kept; their output row
+        reads ``obs`` with that state), the others had ``actions`` (B, n) sent during the
+        last control period. The batch size may change only at a step where every row
+        starts."""
         x = np.asarray(obs, dtype=float)
         x = x.reshape(1, -1) if x.ndim == 1 else x
         start = np.asarray(start, dtype=bool).reshape(-1)
         B = x.shape[0]
         if start.shape != (B,):
             raise ValueError(f"start must have shape ({B},), got {start.shape}")
+        if idle is not None:
+            idle = np.asarray(idle, dtype=bool).reshape(-1)
+            if idle.shape != (B,):
+                raise ValueError(f"idle must have shape ({B},), got {idle.shape}")
+            if (idle & start).any():
+                raise ValueError(f"rows {np.flatnonzero(idle & start).tolist()} are both "
+                                 "starting and idle")
         if self._z.shape[0] != B:
             if not start.all():
                 raise ValueError(f"the batch changed from {self._z.shape[0]} to {B} rows "
                                  "mid-episode")
             self._z, self._action = np.zeros((B, self.n)), np.zeros((B, self.n))
-        if not start.all():
+        moving = ~start if idle is None else ~(start | idle)
+        if moving.any():
             a = np.asarray(actions, dtype=float)
             if a.shape != (B, self.n):
                 raise ValueError(f"action must have shape ({self.n},) per row, got {a.shape}")
-            self._action = np.where(start[:, None], 0.0, np.clip(a, -1.0, 1.0))
+            action = np.where(moving[:, None], np.clip(a, -1.0, 1.0), 0.0)
         else:
-            self._action = np.zeros((B, self.n))
+            action = np.zeros((B, self.n))
+        self._action = action if idle is None else np.where(idle[:, None], self._action,
+                                                             action)
         self._z = np.where(start[:, None], 0.0, self._z)
-        return self._features(x, ~start)
+        return self._features(x, moving)
 
     def reset(self, obs: np.ndarray) -> np.ndarray:
         """Features of the first observation of an episode (integral and action zeroed)."""

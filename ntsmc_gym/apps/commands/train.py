@@ -67,8 +67,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=SEED, default=None,
                    help=f"seed of the learner and of the training episodes, {SEED.text} (0)")
     p.add_argument("--n-envs", type=N_ENVS, default=1,
-                   help=f"parallel environments (SubprocVecEnv when > 1), {N_ENVS.text} "
-                        f"({N_ENVS.why})")
+                   help=f"training environments, stepped in lockstep as rows of one vector "
+                        f"env in this process when > 1, {N_ENVS.text} ({N_ENVS.why})")
     p.add_argument("--resume", default=None,
                    help="checkpoint .zip to continue from (statistics beside it)")
     p.add_argument("--episode-seconds", type=EPISODE_SECONDS, default=None,

@@ -3,6 +3,8 @@
 * :mod:`.config` - :class:`TrainConfig`, :data:`HYPERPARAMS`, :func:`algo_class`;
 * :mod:`.paths` - file names of a run and of the files beside each model;
 * :mod:`.envs` - the picklable env thunk (``make_env``) and the run's VecEnv;
+* :mod:`.vec_adapter` - :class:`AgentVecEnv`, the agent's stack batched on the vector env
+  (an SB3 VecEnv; imported on first use, it needs SB3);
 * :mod:`.obs_stats` - normalization statistics as JSON (:func:`save_obs_stats`,
   :func:`load_obs_stats`);
 * :mod:`.agent` - :class:`AgentSpec` (the agent's wrappers: tracking observation, residual
@@ -72,6 +74,7 @@ __all__ = [
     "BASELINE_NAMES",
     "AgentPredictor",
     "AgentSpec",
+    "AgentVecEnv",
     "agent_path",
     "check_shipped",
     "init_policy",
@@ -119,3 +122,12 @@ __all__ = [
     "train_command_line",
     "write_export",
 ]
+
+
+def __getattr__(name: str) -> object:
+    """:class:`~.vec_adapter.AgentVecEnv` on first use (it subclasses SB3's VecEnv)."""
+    if name == "AgentVecEnv":
+        from .vec_adapter import AgentVecEnv
+
+        return AgentVecEnv
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -207,7 +207,7 @@ class TrainConfig:
         timesteps: total environment steps (with ``resume``: the total to reach).
         scenario, observer, robot: the environment (as for ``evaluate``).
         seed: seed of the learner and of the training episodes (>= 0).
-        n_envs: parallel environments (SubprocVecEnv when > 1).
+        n_envs: training environments (rows of one vector env in this process when > 1).
         resume: a checkpoint ``.zip`` to continue from (its statistics beside it).
         episode_seconds: episode length, s (``None``: the scenario's default, 4 s).
         eval_freq: environment steps between evaluations (0: none); the best model is kept.

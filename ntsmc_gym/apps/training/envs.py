@@ -1,5 +1,6 @@
 """Training environments: a picklable env thunk (via :func:`ntsmc_gym.rollout.make_env`) and
-the vectorized env of a run.
+the vectorized env of a run (an agent's run: :class:`~.vec_adapter.AgentVecEnv`, all envs as
+rows of one vector env in this process).
 
 Sub-process workers ignore SIGINT, so a Ctrl-C reaches only the trainer, which saves a
 resumable checkpoint and closes the workers in order (no worker dies mid-message).
@@ -39,8 +40,11 @@ class EnvThunk:
         from ntsmc_gym.rollout import make_env
 
         if self.ignore_sigint:  # runs in the worker process: the parent stops it
+            from ntsmc_gym.apps.signals import unblock_sigint
+
             signal.signal(signal.SIGINT, signal.SIG_IGN)
             signal.signal(signal.SIGTERM, signal.SIG_IGN)
+            unblock_sigint()
         env = make_env(self.robot, self.scenario, self.observer, **dict(self.overrides))
         if self.agent is not None:
             import json
@@ -76,17 +80,36 @@ def make_env_fn(env_kwargs: dict[str, Any], observer: str, seed: int, monitor: b
                     ignore_sigint, text)
 
 
-def make_vec_env(cfg: TrainConfig, agent: Any = None) -> Any:
-    """``cfg.n_envs`` training envs seeded ``cfg.seed + i`` (wrapped by ``agent``'s stack if
-    given): a SubprocVecEnv (spawn) when more than one, else a DummyVecEnv (no normalization
-    yet)."""
+def make_vec_env(cfg: TrainConfig, agent: Any = None, *, vector: bool | None = None) -> Any:
+    """``cfg.n_envs`` training envs seeded ``cfg.seed + i`` (no normalization yet).
+
+    With ``agent`` (an :class:`~.agent.AgentSpec`) and ``vector`` (default: when
+    ``cfg.n_envs > 1``): an :class:`~.vec_adapter.AgentVecEnv`, ``cfg.n_envs`` rows of the
+    vector env with the agent's stack batched, in this process. Otherwise one ``make_env``
+    per env (wrapped by ``agent``'s stack if given) in a DummyVecEnv, or a SubprocVecEnv
+    (spawn) when more than one. Each row is the same episode either way (same seeds, same
+    actions: ``tests/test_vec_adapter.py``); one env runs faster unbatched (about 130 against
+    95 agent steps per CPU second on ``full``), more run faster as rows of one vector env.
+    """
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
+    if vector is None:
+        vector = cfg.n_envs > 1
+    if agent is not None and vector:
+        from .vec_adapter import AgentVecEnv
+
+        return AgentVecEnv(agent, cfg.robot, cfg.scenario, cfg.observer, num_envs=cfg.n_envs,
+                           seed=cfg.seed, **cfg.env_overrides())
     sub = cfg.n_envs > 1
     fns = [make_env_fn(cfg.env_kwargs(), cfg.observer, cfg.seed + i, ignore_sigint=sub,
                        agent=agent)
            for i in range(cfg.n_envs)]
-    return SubprocVecEnv(fns, start_method="spawn") if sub else DummyVecEnv(fns)
+    if not sub:
+        return DummyVecEnv(fns)
+    from ntsmc_gym.apps.signals import children_ignore_sigint
+
+    with children_ignore_sigint():  # workers start with SIGINT ignored: no traceback
+        return SubprocVecEnv(fns, start_method="spawn")
 
 
 def close_vec_env(venv: Any, drain_s: float = 1.0) -> None:
