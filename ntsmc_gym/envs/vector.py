@@ -42,27 +42,26 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
-import pinocchio as pin
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from ntsmc_gym.envs._pybullet import pb
 from ntsmc_gym.envs.arm_tracking import ArmTrackingEnv
+from ntsmc_gym.envs.plant import (  # the calls of every physics step, looked up once
+    _LOCAL_WORLD_ALIGNED,
+    _TORQUE,
+    _aba,
+    _frame_jacobian,
+    _joint_states,
+    _set_motors,
+    _step_simulation,
+)
 from ntsmc_gym.envs.scenarios import ArmTrackingConfig
 from ntsmc_gym.spec import APPLIED_TORQUE_KEY, ArmTaskSpec
 
 __all__ = ["MAX_NUM_ENVS", "ArmTrackingVectorEnv"]
 
-#: at most this many rows (each holds a PyBullet client: one file descriptor or more)
+#: at most this many rows (each holds a PyBullet client and two Pinocchio models, ~30 MB)
 MAX_NUM_ENVS = 1024
-
-_aba = pin.aba
-_frame_jacobian = pin.computeFrameJacobian
-_LOCAL_WORLD_ALIGNED = pin.LOCAL_WORLD_ALIGNED
-_set_motors = pb.setJointMotorControlArray
-_step_simulation = pb.stepSimulation
-_joint_states = pb.getJointStates
-_TORQUE = pb.TORQUE_CONTROL
 
 #: info keys with one (n,) array per row, and those with one number per row
 _ROW_ARRAYS = ("q", "dq", "q_ref", "dq_ref", APPLIED_TORQUE_KEY, "tau_dist", "noise_std",
