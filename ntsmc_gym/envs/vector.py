@@ -162,6 +162,7 @@ class ArmTrackingVectorEnv(VectorEnv):
         self._reward_scale = first._reward_scale
         self._effort_weight = first._effort_weight
         self._quantization = float(config.noise.quantization)
+        self._plants = [r.plant for r in self.rows]  # each row's plant object, built once
         plant = first.plant
         self._exact = plant.exact
         self._rotor = plant._rotor
@@ -331,7 +332,7 @@ class ArmTrackingVectorEnv(VectorEnv):
             dist = None
             tau_dist = np.zeros_like(tau_cmd)
         q, dq = self._q[idx], self._dq[idx]
-        plants = [self.rows[i].plant for i in idx]
+        plants = self._plants if idx.size == self.num_envs else [self._plants[i] for i in idx]
         for s in range(m):
             tau = tau_cmd + dist[:, s] if dist is not None else tau_cmd
             q, dq = self._physics_step(plants, tau, (p0 + s) * dt, q, dq)

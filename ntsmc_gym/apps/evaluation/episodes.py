@@ -26,6 +26,7 @@ import numpy as np
 
 from ntsmc_gym.apps.jobs import run_jobs
 from ntsmc_gym.apps.limits import DEFAULT_BATCH, MAX_BATCH_SECONDS
+from ntsmc_gym.envs.scenarios import ArmTrackingConfig
 from ntsmc_gym.rollout import EpisodeTrace, make_vector_env, rollout
 from ntsmc_gym.rollout import make_env as rollout_make_env
 
@@ -245,7 +246,8 @@ def run_tasks(tasks: Sequence[EpisodeTask], workers: int | None = 1,
         raise ValueError(f"batch must be a positive integer, got {batch!r}")
     if not tasks:
         return []
-    seconds = max(float(t.settings.episode_seconds or 4.0) for t in tasks)
+    default = ArmTrackingConfig.__dataclass_fields__["episode_seconds"].default
+    seconds = max(float(t.settings.episode_seconds or default) for t in tasks)
     batch = max(1, min(batch, int(MAX_BATCH_SECONDS // seconds)))
     batches = _batches(tasks, batch, int(workers or 1))
     sizes = [len(b.seeds) for b in batches]
