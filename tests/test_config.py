@@ -38,7 +38,7 @@ SAMPLE = dict(
     traj_components=2, traj_via_points=5, traj_segment_seconds=1.0, initial_error=0.01,
     noise_std=(0.001, 0.002), velocity_noise_std=(0.01, 0.02), noise_distribution="student_t",
     noise_dof=4.0, noise_drift=0.1, noise_drift_period=2.0, outlier_prob=0.01, outlier_scale=5.0,
-    quantization=1e-4,
+    quantization=1e-4, measurement_delay=2,
     dist_sine=0.01, dist_sine_freq=(1.0, 3.0), dist_step=0.01, dist_step_time=0.5, dist_ou=0.01,
     dist_ou_tau=0.1, ee_force=(1.0, 2.0, 3.0), ee_force_time=0.5,
     payload_mass=0.5, link_mass_scale=(0.9, 1.1), viscous_friction=0.02, coulomb_friction=0.02,
@@ -261,7 +261,7 @@ def _plausible(name: str) -> st.SearchStrategy:
     if isinstance(d, bool):
         return st.booleans()
     if isinstance(d, int):
-        return st.integers(1, 2 * d)
+        return st.integers(1, 2 * max(d, 2))  # a default of 0 (measurement_delay): 1..4
     if isinstance(d, float):
         return st.floats(0.0, 4 * max(d, 1.0)) if name != "initial_error" else st.one_of(
             st.floats(-0.2, 0.2), st.lists(st.floats(-0.2, 0.2), min_size=1, max_size=7))

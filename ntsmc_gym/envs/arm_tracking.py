@@ -2,28 +2,36 @@
 
 The plant is PyBullet stepping the true robot (URDF plus the scenario's payload, mass scaling,
 friction and disturbances), made to integrate the rotor inertia exactly
-(:mod:`ntsmc_gym.envs.plant`). The controller sees noisy joint measurements only.
+(:mod:`ntsmc_gym.envs.plant`). The controller sees noisy, possibly delayed joint measurements
+only.
+
+The registered entry point is :func:`make_arm_tracking_env`, which puts Gymnasium's
+``TimeLimit`` of the configured episode length on the env (see "Episode end" below).
 """
 
 from __future__ import annotations
 
 import math
-import os
+from collections.abc import Mapping
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+from gymnasium.wrappers import TimeLimit
 
 from ntsmc_gym.dynamics import NominalModel
 from ntsmc_gym.envs._pybullet import pb
 from ntsmc_gym.envs.disturbances import JointDisturbance
 from ntsmc_gym.envs.noise import MeasurementNoise
 from ntsmc_gym.envs.plant import ArmPlant
+from ntsmc_gym.envs.rendering import Camera, SceneRenderer, check_render_size, display_available
 from ntsmc_gym.envs.scenarios import ArmTrackingConfig
 from ntsmc_gym.envs.trajectories import make_reference, sample_reference
 from ntsmc_gym.robots import RobotSpec, load_robot
 from ntsmc_gym.spec import APPLIED_TORQUE_KEY, ArmTaskSpec, NominalModelFactory
+
+__all__ = ["ArmTrackingEnv", "make_arm_tracking_env"]
 
 
 class ArmTrackingEnv(gym.Env):
@@ -40,20 +48,50 @@ class ArmTrackingEnv(gym.Env):
     only with ``measure_velocity=True``); ``q_ref``, ``dq_ref``, ``ddq_ref`` the reference at
     the current time (exact). d = 4n, or 5n with velocities.
 
+    With ``measurement_delay=k`` (control steps; or ``measurement_delay_s`` in seconds, a whole
+    number of control periods) the ``q`` and ``dq`` of the observation at step ``t`` are the
+    measurements of step ``t - k``, each with the noise of its own time (noise first, then the
+    delay, as in a real sensor); the reference part is not delayed. Until ``k`` measurements
+    exist after ``reset``, i.e. for ``t < k``, the observation repeats the first measurement
+    (that of ``reset``). ``k = 0`` (the default of every scenario) is no delay.
+
     ## Reward
     ``exp(-||q - q_ref|| / reward_error_scale) - reward_effort_weight · mean(a²)``, from the
     true state. Bounded in (-w, 1], so surviving is never worse than terminating.
 
     ## Episode end
     Terminated when the state becomes non-finite or a joint leaves its limits; truncated after
-    ``episode_seconds``.
+    ``episode_seconds``, i.e. ``max_steps = round(episode_seconds · control_freq)`` control
+    steps (``step`` calls).
+
+    The length depends on knobs, so a fixed ``max_episode_steps`` in the registry would be
+    wrong for every other setting (Gymnasium's ``make`` applies the registry's value after the
+    env is built, and overwrites ``env.spec``; an env cannot correct either). The registered
+    entry point is therefore :func:`make_arm_tracking_env`: it builds this env and wraps it in
+    Gymnasium's ``TimeLimit(env, env.max_steps)``, so that with plain
+    ``gym.make("ntsmc_gym/ArmTracking-v0", episode_seconds=X, ...)`` ``env.spec.max_episode_steps``
+    is this episode's length and ``TimeAwareObservation`` and other wrappers that read it work.
+    The env keeps its own truncation at the same step (so ``ArmTrackingEnv(...)`` built directly,
+    and the vector env, truncate as before): with both, nothing changes but the spec. Rules:
+
+    * ``gym.make(..., max_episode_steps=m)`` adds a ``TimeLimit(m)`` on top: it can shorten
+      episodes, never lengthen them (change ``episode_seconds`` for that); ``-1`` removes only
+      that outer wrapper.
+    * On the last step, a termination comes with ``truncated=True`` from ``TimeLimit`` (its
+      rule); the env itself, and the vector env, set ``truncated`` only when not terminated.
+      Read ``terminated`` first.
+    * ``gym.make(env.spec)`` rebuilds the env with a second ``TimeLimit`` of the same length
+      (harmless: both end the episode at the same step).
+    * The registry's own spec has ``max_episode_steps=None`` (it depends on the knobs); the made
+      env's ``spec`` has the value.
 
     ## Info (truth, for analysis only: policies must not read it)
     ``t`` (s), ``q``, ``dq`` (true state), ``q_ref``, ``dq_ref``, ``tau`` (applied command
     N·m), ``tau_dist`` (joint disturbance N·m, last physics step), ``noise_std`` (current
     position-noise std per joint, rad), ``velocity_noise_std``, ``payload_mass``,
-    ``link_mass_scale``. The plant itself (:class:`~ntsmc_gym.envs.plant.ArmPlant`: the
-    PyBullet body and the Pinocchio copy of the true arm) is the attribute ``plant``, truth
+    ``link_mass_scale``. None of it is delayed (``noise_std`` is the std at the current step,
+    not at the delayed sample's). The plant itself (:class:`~ntsmc_gym.envs.plant.ArmPlant`:
+    the PyBullet body and the Pinocchio copy of the true arm) is the attribute ``plant``, truth
     as well.
 
     ## Dynamics
@@ -61,22 +99,56 @@ class ArmTrackingEnv(gym.Env):
     (``robot.armature``), integrated exactly by PyBullet (:mod:`ntsmc_gym.envs.plant`); the
     nominal model (``task_spec.nominal_model()``) has the same ``J_a``.
 
+    ## Rendering
+    ``render_mode`` ``None`` (default), ``"rgb_array"`` (TinyRenderer, headless: ``render()``
+    returns a ``(render_height, render_width, 3)`` uint8 frame) or ``"human"`` (PyBullet GUI,
+    needs a display; ``render()`` returns ``None``). ``render_width`` / ``render_height``
+    (pixels, integers in [1, 4096], default 320 × 240), ``camera`` (a
+    :class:`~ntsmc_gym.envs.rendering.Camera` or a dict of its fields: ``distance`` m, ``yaw``,
+    ``pitch``, ``fov`` deg, ``target`` m) and ``reference_marker`` (default ``True``: a green
+    sphere, visual only, at the forward kinematics of the reference ``q_ref``, the desired tool
+    position). Rendering never changes the simulation: trajectories are the same bit for bit
+    with it on or off.
+
+    ``metadata`` is per instance: ``render_fps`` is ``control_freq`` (one frame per ``step``, so
+    a video recorded by ``RecordVideo`` plays in real time; an action-repeat wrapper that calls
+    ``step`` r times per decision should divide it by r), and ``render_modes`` lists ``"human"``
+    only where a display exists (on a headless machine Gymnasium's ``check_env`` then checks
+    ``"rgb_array"`` alone instead of failing to open a window; asking for ``"human"`` there
+    still raises ``RuntimeError`` naming the problem).
+
     ## Arguments
-    ``scenario`` (``nominal``, ``noise``, ``disturbance``, ``mismatch``, ``full``) and any knob
-    of :class:`~ntsmc_gym.envs.scenarios.ArmTrackingConfig` (its fields and its sections'
-    fields, :data:`~ntsmc_gym.envs.scenarios.FLAT_KNOBS`) as a keyword, or ``config=`` a whole
-    config; ``render_mode`` ``"rgb_array"`` (TinyRenderer, headless) or ``"human"`` (PyBullet
-    GUI). Bad values raise ``ValueError`` naming the knob, here, never later. After
+    ``scenario`` (``nominal``, ``noise``, ``disturbance``, ``mismatch``, ``full``, ``reaching``)
+    and any knob of :class:`~ntsmc_gym.envs.scenarios.ArmTrackingConfig` (its fields and its
+    sections' fields, :data:`~ntsmc_gym.envs.scenarios.FLAT_KNOBS`, plus
+    ``measurement_delay_s``) as a keyword, or ``config=`` a whole config; the rendering
+    arguments above. Bad values raise ``ValueError`` naming the knob, here, never later. After
     :meth:`close`, ``reset``/``step``/``render`` raise ``RuntimeError``.
+
+    ## Version History
+    * v0: the 6-DOF arm (PUMA 560, UR5 or a URDF) tracking a joint reference under hidden
+      measurement noise, disturbances and model mismatch (the scenarios), PyBullet plant with
+      exact rotor inertia and Coulomb friction, 500 Hz control, 4 s episodes by default,
+      ``TimeLimit`` from ``episode_seconds``, ``render_fps`` = control rate. Later additions
+      with defaults that leave every v0 trajectory unchanged bit for bit: ``measurement_delay``
+      (default 0), ``render_width`` / ``render_height`` / ``camera`` / ``reference_marker``
+      (rendering only).
     """
 
-    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 30}
+    #: the class's metadata (every mode this env implements, at the default 500 Hz control
+    #: rate); each instance has its own, see "Rendering"
+    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 500}
 
     def __init__(
         self,
         scenario: str = "nominal",
         render_mode: str | None = None,
         config: ArmTrackingConfig | None = None,
+        *,
+        render_width: int = 320,
+        render_height: int = 240,
+        camera: Camera | Mapping[str, Any] | None = None,
+        reference_marker: bool = True,
         **options: Any,
     ) -> None:
         if config is None:
@@ -89,6 +161,11 @@ class ArmTrackingEnv(gym.Env):
             raise ValueError(
                 f"render_mode must be None, 'rgb_array' or 'human', got {render_mode!r}"
             )
+        width = check_render_size("render_width", render_width)
+        height = check_render_size("render_height", render_height)
+        camera = Camera.from_value(camera)
+        if not isinstance(reference_marker, bool):
+            raise ValueError(f"reference_marker must be True or False, got {reference_marker!r}")
         self.config = config
         self.render_mode = render_mode
         self.robot: RobotSpec = load_robot(config.robot, config.armature)
@@ -105,6 +182,11 @@ class ArmTrackingEnv(gym.Env):
         self.control_dt = 1.0 / self.control_freq
         self.substeps = self.physics_freq // self.control_freq
         self.max_steps = int(round(config.episode_seconds * self.control_freq))
+        #: this instance's metadata: ``render_fps`` = control rate, ``"human"`` only with a display
+        self.metadata = {
+            "render_modes": ["rgb_array", "human"] if display_available() else ["rgb_array"],
+            "render_fps": self.control_freq,
+        }
 
         self.action_space = spaces.Box(-1.0, 1.0, shape=(n,), dtype=np.float32)
         names = ["q"] + (["dq"] if config.measure_velocity else []) + ["q_ref", "dq_ref", "ddq_ref"]
@@ -146,7 +228,7 @@ class ArmTrackingEnv(gym.Env):
         )
 
         self._client = -1
-        if render_mode == "human" and os.name == "posix" and not os.environ.get("DISPLAY"):
+        if render_mode == "human" and not display_available():
             raise RuntimeError(
                 "render_mode='human' opens the PyBullet GUI and needs a display (DISPLAY is "
                 "unset); use render_mode='rgb_array' on a headless machine"
@@ -154,6 +236,11 @@ class ArmTrackingEnv(gym.Env):
         self._client = pb.connect(pb.GUI if render_mode == "human" else pb.DIRECT)
         if self._client < 0:
             raise RuntimeError("could not connect to PyBullet")
+        self._human = render_mode == "human"
+        self._renderer = SceneRenderer(self._client, self.robot, width, height, camera,
+                                       reference_marker)
+        if self._human:
+            self._renderer.aim_gui()
         #: the PyBullet body and its exact step (truth: for analysis and tests only)
         self.plant = ArmPlant(
             self._client, self.robot, self.physics_dt,
@@ -164,6 +251,13 @@ class ArmTrackingEnv(gym.Env):
         self._dist_active = self._dist_cfg.active
         self._obs_dim = int(self.observation_space.shape[0])
         self._measure_velocity = bool(config.measure_velocity)
+        #: sensor latency, control steps (``measurement_delay``)
+        self.measurement_delay = int(config.noise.measurement_delay)
+        # the delay line: the last k + 1 measured (q[, dq]) as the observation stores them
+        # (float32), slot t % (k + 1) holding step t's; None without delay (k = 0)
+        n_meas = 2 * n if self._measure_velocity else n
+        self._delay_line = (np.zeros((self.measurement_delay + 1, n_meas), dtype=np.float32)
+                            if self.measurement_delay else None)
         self._episode_ready = False
         self.np_random  # noqa: B018 - create the default generator
 
@@ -180,6 +274,7 @@ class ArmTrackingEnv(gym.Env):
     def _build_plant(self, rng: np.random.Generator) -> None:
         c = self._client
         pb.resetSimulation(physicsClientId=c)
+        self._renderer.world_reset()
         pb.setGravity(0.0, 0.0, -9.81, physicsClientId=c)
         pb.setTimeStep(self.physics_dt, physicsClientId=c)
         pb.setPhysicsEngineParameter(numSubSteps=0, deterministicOverlappingPairs=1,
@@ -239,7 +334,10 @@ class ArmTrackingEnv(gym.Env):
         self._tau = np.zeros(self.n_joints)
         self._tau_dist = np.zeros(self.n_joints)
         self._episode_ready = True
-        return self._observe()
+        obs, info = self._observe()
+        if self._human:
+            self._renderer.place_marker(info["q_ref"])
+        return obs, info
 
     def step(self, action):
         if not self._episode_ready:
@@ -295,6 +393,8 @@ class ArmTrackingEnv(gym.Env):
             info["termination"] = "non_finite" if not finite else "joint_limit"
         if terminated or truncated:
             self._episode_ready = False
+        if self._human:
+            self._renderer.place_marker(info["q_ref"])
         return obs, reward, terminated, truncated, info
 
     def _observe(self) -> tuple[np.ndarray, dict]:
@@ -305,9 +405,22 @@ class ArmTrackingEnv(gym.Env):
         q_ref, dq_ref = self._q_ref[k], self._dq_ref[k]
         n = self.n_joints
         obs = np.empty(self._obs_dim, dtype=np.float32)
-        obs[:n] = self._noise.quantize(self._q + self._zq_noise[k])
+        line = self._delay_line
+        if line is None:
+            obs[:n] = self._noise.quantize(self._q + self._zq_noise[k])
+            if self._measure_velocity:
+                obs[n:2 * n] = self._dq + self._zdq_noise[k]
+        else:
+            # this step's measurement (noise included) into the line, step t - k's out
+            t, size = self._steps, line.shape[0]
+            slot = line[t % size]
+            slot[:n] = self._noise.quantize(self._q + self._zq_noise[k])
+            if self._measure_velocity:
+                slot[n:] = self._dq + self._zdq_noise[k]
+            if t == 0:  # reset: until k measurements exist, the first one is repeated
+                line[1:] = slot
+            obs[:line.shape[1]] = line[(t - self.measurement_delay) % size]
         if self._measure_velocity:
-            obs[n:2 * n] = self._dq + self._zdq_noise[k]
             vstd = self._zdq_std[k]
             obs[2 * n:] = self._obs_ref[k]
         else:
@@ -330,24 +443,18 @@ class ArmTrackingEnv(gym.Env):
 
     # ------------------------------------------------------------------ rendering / cleanup
     def render(self):
+        """The current frame (``"rgb_array"``: ``(render_height, render_width, 3)`` uint8, with
+        the reference marker); ``None`` in ``"human"`` mode (the GUI shows the world) and,
+        with a warning, without a render mode."""
         if self.render_mode is None:
             gym.logger.warn("render() called without render_mode; pass render_mode='rgb_array'")
             return None
         self._raise_if_closed()
         if self.render_mode == "human":
             return None
-        width, height = 320, 240
-        view = pb.computeViewMatrixFromYawPitchRoll(
-            cameraTargetPosition=[0.2, 0.0, -0.1], distance=1.5, yaw=50.0, pitch=-20.0, roll=0.0,
-            upAxisIndex=2, physicsClientId=self._client,
-        )
-        proj = pb.computeProjectionMatrixFOV(fov=60.0, aspect=width / height, nearVal=0.05,
-                                             farVal=10.0, physicsClientId=self._client)
-        _, _, rgba, _, _ = pb.getCameraImage(width, height, view, proj,
-                                             renderer=pb.ER_TINY_RENDERER,
-                                             physicsClientId=self._client)
-        img = np.asarray(rgba, dtype=np.uint8).reshape(height, width, 4)
-        return np.ascontiguousarray(img[:, :, :3])
+        if hasattr(self, "_q_ref"):  # an episode exists: mark its current reference
+            self._renderer.place_marker(self._q_ref[self._steps - self._cblock])
+        return self._renderer.frame()
 
     def close(self) -> None:
         if self._client >= 0:
@@ -363,3 +470,16 @@ class ArmTrackingEnv(gym.Env):
             self.close()
         except Exception:
             pass
+
+
+def make_arm_tracking_env(**kwargs: Any) -> gym.Env:
+    """The registered entry point of ``ntsmc_gym/ArmTracking-v0``:
+    ``TimeLimit(ArmTrackingEnv(**kwargs), max_steps)`` with the episode length of these knobs,
+    so that the made env's ``spec.max_episode_steps`` is right for any ``episode_seconds`` and
+    ``control_freq`` (why, and the rules: :class:`ArmTrackingEnv`, "Episode end")."""
+    env = ArmTrackingEnv(**kwargs)
+    return TimeLimit(env, env.max_steps)
+
+
+#: what ``gym.make`` reads of an entry point before calling it (the render modes it implements)
+make_arm_tracking_env.metadata = ArmTrackingEnv.metadata

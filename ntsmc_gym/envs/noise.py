@@ -1,10 +1,12 @@
-"""Measurement noise whose statistics the controller is not told.
+"""Measurement noise whose statistics the controller is not told, and the sensor latency.
 
 Per episode a standard deviation is drawn per joint from ``noise_std``; it may drift during the
 episode (a slow sinusoid of relative amplitude ``noise_drift`` and period ``noise_drift_period``).
 The distribution is Gaussian or Student-t (scaled to the same standard deviation), rare outliers
 of ``outlier_scale`` standard deviations are added with probability ``outlier_prob`` per sample,
-and the encoder quantizes the position to ``quantization`` rad.
+and the encoder quantizes the position to ``quantization`` rad. The observation then carries
+the measurement of ``measurement_delay`` control steps earlier (its noise included: a delayed
+sample is the noisy sample of its own time); the environment applies the delay.
 """
 
 from __future__ import annotations
@@ -14,6 +16,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from ntsmc_gym.envs.knobs import check_fields, choice, documented, knob, number, span
+
+#: Longest sensor latency, control steps (the delay line holds that many measurements per row).
+MAX_MEASUREMENT_DELAY = 1000
 
 
 @documented
@@ -49,6 +54,11 @@ class NoiseConfig:
     quantization: float = knob(
         0.0, "rad", "encoder resolution (0 = off; 1e-12 to 1 rad)",
         number(1e-12, 1.0, zero_ok=True))
+    measurement_delay: int = knob(
+        0, "control steps", "sensor latency: the observation's q (and dq) is the measurement of "
+        "that many control steps earlier, noise included; the first one is repeated until that "
+        "many exist; `measurement_delay_s` gives it in s instead (a whole number of control "
+        "periods)", number(0, MAX_MEASUREMENT_DELAY, integer=True))
 
     def __post_init__(self) -> None:
         check_fields(self)

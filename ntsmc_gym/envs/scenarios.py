@@ -9,6 +9,11 @@ checked for duplicates at import. A scenario is only a set of keyword defaults
 (:data:`SCENARIOS`); fractions refer to each joint's torque limit so that one scenario suits any
 arm. A config is validated when it is built: a bad value raises ``ValueError`` naming the field.
 
+One keyword is not a field: ``measurement_delay_s`` (seconds) is converted by
+:meth:`ArmTrackingConfig.from_scenario` and :meth:`~ArmTrackingConfig.replace` into the knob
+``measurement_delay`` (control steps, what the config stores), see
+:func:`measurement_delay_steps`.
+
 >>> cfg = ArmTrackingConfig.from_scenario("noise", dist_step=0.01)
 >>> cfg.noise.noise_std, cfg.disturbance.dist_step, cfg.flat()["outlier_scale"]
 ((0.001, 0.003), 0.01, 10.0)
@@ -17,8 +22,10 @@ arm. A config is validated when it is built: a bad value raises ``ValueError`` n
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from types import MappingProxyType
 from typing import Any
 
 import numpy as np
@@ -36,11 +43,11 @@ from ntsmc_gym.envs.knobs import (
     path_or_name,
     span,
 )
-from ntsmc_gym.envs.noise import NoiseConfig
+from ntsmc_gym.envs.noise import MAX_MEASUREMENT_DELAY, NoiseConfig
 from ntsmc_gym.envs.trajectories import TrajectoryConfig
 
-__all__ = ["FLAT_KNOBS", "SCENARIOS", "ArmTrackingConfig", "MismatchConfig", "RewardConfig",
-           "scenario_table_markdown"]
+__all__ = ["DELAY_SECONDS_KEY", "FLAT_KNOBS", "SCENARIOS", "ArmTrackingConfig", "MismatchConfig",
+           "RewardConfig", "measurement_delay_steps", "scenario_table_markdown"]
 
 _NOISE = dict(
     noise_std=(1e-3, 3e-3),
@@ -114,6 +121,42 @@ class RewardConfig:
 
     def __post_init__(self) -> None:
         check_fields(self)
+
+
+#: The keyword giving ``measurement_delay`` in seconds (not a field: converted to control steps).
+DELAY_SECONDS_KEY = "measurement_delay_s"
+_seconds_check = number(0.0, None)
+
+
+def measurement_delay_steps(seconds: Any, control_freq: int) -> int:
+    """A sensor latency of ``seconds`` as control steps at ``control_freq`` Hz.
+
+    It must be a whole number of control periods (to 1e-9 relative: ``0.006`` s at 500 Hz is
+    3 steps); anything else is refused rather than rounded, so that the latency simulated is
+    the one asked for.
+
+    >>> measurement_delay_steps(0.006, 500)
+    3
+
+    Raises:
+        ValueError: NaN, infinite, negative or non-numeric ``seconds``, not a whole number of
+            control periods, or more than ``MAX_MEASUREMENT_DELAY`` steps (the message names
+            ``measurement_delay_s`` and the value).
+    """
+    s = _seconds_check(DELAY_SECONDS_KEY, seconds)
+    steps = s * control_freq
+    if steps > MAX_MEASUREMENT_DELAY + 0.5:
+        raise ValueError(f"{DELAY_SECONDS_KEY}={seconds!r} is {steps:.6g} control steps at "
+                         f"control_freq={control_freq}, more than the {MAX_MEASUREMENT_DELAY} "
+                         "allowed")
+    k = round(steps)
+    if abs(steps - k) > 1e-9 * max(1.0, steps):
+        lo, hi = math.floor(steps), math.ceil(steps)
+        raise ValueError(f"{DELAY_SECONDS_KEY}={seconds!r} is {steps:.6g} control periods "
+                         f"(1/control_freq = 1/{control_freq} s), not a whole number: use "
+                         f"{lo / control_freq:g} or {hi / control_freq:g} s, or "
+                         "measurement_delay in control steps")
+    return int(k)
 
 
 def _section(cls: type) -> Any:
@@ -208,14 +251,29 @@ class ArmTrackingConfig:
         """
         if not isinstance(scenario, str) or scenario not in SCENARIOS:
             raise ValueError(f"unknown scenario {scenario!r}: expected one of {list(SCENARIOS)}")
-        return cls._from_flat({**SCENARIOS[scenario], **overrides, "scenario": scenario})
+        return cls._from_flat({**SCENARIOS[scenario], **overrides, "scenario": scenario},
+                              overrides)
 
     @classmethod
-    def _from_flat(cls, flat: Mapping[str, Any]) -> ArmTrackingConfig:
+    def _from_flat(cls, flat: Mapping[str, Any],
+                   explicit: Mapping[str, Any] = MappingProxyType({})) -> ArmTrackingConfig:
+        """The config of the keywords ``flat``; ``explicit`` are those the caller passed (the
+        rest are defaults), which decides what ``measurement_delay_s`` may conflict with."""
+        if DELAY_SECONDS_KEY in explicit:
+            if "measurement_delay" in explicit:
+                raise ValueError(
+                    f"give measurement_delay (control steps) or {DELAY_SECONDS_KEY} (s), not "
+                    f"both: got measurement_delay={explicit['measurement_delay']!r}, "
+                    f"{DELAY_SECONDS_KEY}={explicit[DELAY_SECONDS_KEY]!r}")
+            flat = dict(flat)
+            seconds = flat.pop(DELAY_SECONDS_KEY)
+            cf = _CONTROL_FREQ.metadata["check"]("control_freq",
+                                                  flat.get("control_freq", _CONTROL_FREQ.default))
+            flat["measurement_delay"] = measurement_delay_steps(seconds, cf)
         unknown = sorted(set(flat) - set(FLAT_KNOBS))
         if unknown:
             raise ValueError(f"unknown environment option(s) {unknown}; valid: "
-                             f"{sorted(FLAT_KNOBS)}")
+                             f"{sorted([*FLAT_KNOBS, DELAY_SECONDS_KEY])}")
         kwargs: dict[str, Any] = {k: v for k, v in flat.items() if FLAT_KNOBS[k] is None}
         for name, sec in _SECTIONS.items():
             kwargs[name] = sec(**{k: v for k, v in flat.items() if FLAT_KNOBS[k] == name})
@@ -230,9 +288,10 @@ class ArmTrackingConfig:
         """A copy with some keywords changed (use :meth:`from_scenario` for another scenario)."""
         if "scenario" in overrides:
             raise ValueError("replace() keeps the scenario; use from_scenario(scenario, ...)")
-        return self._from_flat({**self.flat(), **overrides})
+        return self._from_flat({**self.flat(), **overrides}, overrides)
 
 
+_CONTROL_FREQ = next(f for f in dataclasses.fields(ArmTrackingConfig) if f.name == "control_freq")
 _SECTIONS: dict[str, type] = {f.name: f.metadata["section"]
                               for f in dataclasses.fields(ArmTrackingConfig)
                               if "section" in f.metadata}

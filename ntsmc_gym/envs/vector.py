@@ -5,8 +5,9 @@ vectorization_mode="vector_entry_point", **knobs)`` builds it. Row ``i`` is an
 :class:`~ntsmc_gym.envs.arm_tracking.ArmTrackingEnv` of its own (own PyBullet client, seed
 stream, randomized scenario parameters, reference, noise, disturbances and true-plant copy),
 reset by that class's own ``reset``; this class replaces only its ``step`` by one batched step
-of all rows, so the Python glue of a control step is paid once per batch. Each row equals the
-single env with the same seed (``tests/test_vector_env.py``: bit for bit in the states).
+of all rows, so the Python glue of a control step is paid once per batch (the physics of the
+rows: :class:`~ntsmc_gym.envs.plant_batch.PlantBatch`). Each row equals the single env with
+the same seed (``tests/test_vector_env.py``: bit for bit in the states).
 
 Why B clients and not B bodies in one world: measured on the PUMA 560 (2 cores, 16 arms),
 one shared world costs 74 µs per arm and physics step against 38 µs in 16 worlds of one arm
@@ -25,6 +26,18 @@ ended row idles (not simulated; its last observation is repeated, reward 0) unti
 ``reset(options={"reset_mask": mask})`` restarts it; the batched rollouts use this mode to
 start the next seed of a work list on a free row. ``reset_mask`` works in both modes.
 ``"SameStep"`` is not supported (``ValueError``).
+
+## Sensor latency
+With ``measurement_delay=k`` each row has its own delay line of the last k + 1 measurements
+(the single env's, batched): a row's observation at its step t carries its measurement of step
+t - k, the first one repeated for t < k; a row reset (by ``reset``, ``reset_mask`` or
+autoreset) refills its own line only.
+
+## Episode length
+Rows truncate after ``episode_seconds`` as the single env does (its ``max_steps``);
+``gymnasium.make_vec`` passes no ``max_episode_steps`` (the registry has none, see
+:func:`~ntsmc_gym.envs.arm_tracking.make_arm_tracking_env`); one passed explicitly must equal
+that length.
 
 ## Info (Gymnasium's vector convention: ``info[key]`` stacked over rows, ``info["_" + key]``
 the rows that have it)
@@ -46,15 +59,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from ntsmc_gym.envs.arm_tracking import ArmTrackingEnv
-from ntsmc_gym.envs.plant import (  # the calls of every physics step, looked up once
-    _LOCAL_WORLD_ALIGNED,
-    _TORQUE,
-    _aba,
-    _frame_jacobian,
-    _joint_states,
-    _set_motors,
-    _step_simulation,
-)
+from ntsmc_gym.envs.plant_batch import PlantBatch
 from ntsmc_gym.envs.scenarios import ArmTrackingConfig
 from ntsmc_gym.spec import APPLIED_TORQUE_KEY, ArmTaskSpec
 
@@ -62,6 +67,9 @@ __all__ = ["MAX_NUM_ENVS", "ArmTrackingVectorEnv"]
 
 #: at most this many rows (each holds a PyBullet client and two Pinocchio models, ~30 MB)
 MAX_NUM_ENVS = 1024
+
+#: the single env's rendering arguments, which the vector env refuses
+_RENDER_OPTIONS = frozenset({"render_width", "render_height", "camera", "reference_marker"})
 
 #: info keys with one (n,) array per row, and those with one number per row
 _ROW_ARRAYS = ("q", "dq", "q_ref", "dq_ref", APPLIED_TORQUE_KEY, "tau_dist", "noise_std",
@@ -106,10 +114,15 @@ class ArmTrackingVectorEnv(VectorEnv):
             (every row gets the same configuration; randomized parameters are drawn per row
             and episode from the row's seed).
         autoreset_mode: ``"NextStep"`` (default) or ``"Disabled"`` (or the enum).
-        render_mode: only ``None`` (render a single env instead).
+        render_mode: only ``None`` (render a single env instead); likewise the single env's
+            rendering arguments (``render_width``, ``render_height``, ``camera``,
+            ``reference_marker``) are refused.
+        max_episode_steps: ``None`` or the episode's own length (rows end after
+            ``episode_seconds``).
 
     Raises:
-        ValueError: a bad ``num_envs``, ``autoreset_mode``, ``render_mode`` or knob (named).
+        ValueError: a bad ``num_envs``, ``autoreset_mode``, ``render_mode``,
+            ``max_episode_steps`` or knob (named).
     """
 
     def __init__(self, num_envs: int = 1, scenario: str = "nominal",
@@ -124,14 +137,22 @@ class ArmTrackingVectorEnv(VectorEnv):
         if render_mode is not None:
             raise ValueError(f"ArmTrackingVectorEnv does not render (render_mode={render_mode!r}"
                              "): render a single env (gym.make) instead")
-        if max_episode_steps is not None:
-            raise ValueError("max_episode_steps is not an option of ArmTracking-v0: its "
-                             "episodes last episode_seconds")
+        rendering = sorted(set(options) & _RENDER_OPTIONS)
+        if rendering:
+            raise ValueError(f"ArmTrackingVectorEnv does not render ({rendering} given): render "
+                             "a single env (gym.make) instead")
         self._mode = _autoreset_mode(autoreset_mode)
         if config is None:
             config = ArmTrackingConfig.from_scenario(scenario, **options)
         elif options:
             raise ValueError(f"pass either config or keyword options, not both: {sorted(options)}")
+        if max_episode_steps is not None:
+            steps = round(config.episode_seconds * config.control_freq)
+            if isinstance(max_episode_steps, bool) or max_episode_steps != steps:
+                raise ValueError(
+                    f"max_episode_steps={max_episode_steps!r} differs from the episode length of "
+                    f"ArmTracking-v0, episode_seconds * control_freq = {steps} steps: change "
+                    "episode_seconds instead")
         self.config = config
         self.num_envs = int(num_envs)
         self.render_mode = None
@@ -163,18 +184,7 @@ class ArmTrackingVectorEnv(VectorEnv):
         self._effort_weight = first._effort_weight
         self._quantization = float(config.noise.quantization)
         self._plants = [r.plant for r in self.rows]  # each row's plant object, built once
-        plant = first.plant
-        self._exact = plant.exact
-        self._rotor = plant._rotor
-        self._friction = plant._friction
-        self._has_ee = plant._has_ee
-        self._ee_time = plant._ee_time
-        self._ee_force = plant._ee_force
-        self._viscous = plant._viscous
-        self._coulomb = plant._coulomb
-        self._slides = plant._slides
-        self._all_rub = plant._all_rub
-        self._armature = plant.armature
+        self._physics = PlantBatch(first.plant)  # the batched physics step
         B, blk, m = self.num_envs, ArmTrackingEnv._BLOCK, self._substeps
         d_ref = 3 * n
         self._obs = np.zeros((B, self._obs_dim), dtype=np.float32)
@@ -198,6 +208,10 @@ class ArmTrackingVectorEnv(VectorEnv):
             self._b_zdq = np.zeros((B, blk, n))
             self._b_zdq_std = np.zeros((B, blk, n))
         self._b_dist = np.zeros((B, blk * m, n)) if self._dist_active else None
+        # each row's delay line (the single env's ``_delay_line``, stacked); None without delay
+        self._delay = first.measurement_delay
+        self._lines = (np.zeros((B, *first._delay_line.shape), dtype=np.float32)
+                       if self._delay else None)
         self._payload = np.full(B, float(config.mismatch.payload_mass))
         self._mass_scale = np.ones(B)
         self._slide_tau: tuple[np.ndarray, np.ndarray] | None = None  # last batched slide
@@ -248,6 +262,8 @@ class ArmTrackingVectorEnv(VectorEnv):
         self._steps[i] = 0
         self._pstep[i] = 0
         self._mass_scale[i] = r._mass_scale
+        if self._lines is not None:  # this row's line only: its first measurement repeated
+            self._lines[i] = r._delay_line
         self._copy_control_block(i)
         if self._dist_active:
             self._copy_physics_block(i)
@@ -335,82 +351,11 @@ class ArmTrackingVectorEnv(VectorEnv):
         plants = self._plants if idx.size == self.num_envs else [self._plants[i] for i in idx]
         for s in range(m):
             tau = tau_cmd + dist[:, s] if dist is not None else tau_cmd
-            q, dq = self._physics_step(plants, tau, (p0 + s) * dt, q, dq)
+            q, dq = self._physics.step(plants, tau, (p0 + s) * dt, q, dq)
         self._q[idx], self._dq[idx] = q, dq
         self._pstep[idx] = p0 + m
         self._observe_rows(idx, q, dq, a, tau_cmd, tau_dist, rewards, terminated, truncated,
                            info)
-
-    def _physics_step(self, plants: list, tau: np.ndarray, t: np.ndarray, q: np.ndarray,
-                      dq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """:meth:`ArmPlant.step <ntsmc_gym.envs.plant.ArmPlant.step>` of every row: the
-        torque correction batched where it is elementwise, Pinocchio and PyBullet per row."""
-        if self._exact:
-            if self._viscous is not None:
-                tau = tau - self._viscous * dq
-            if self._has_ee:
-                on = np.flatnonzero(t >= self._ee_time)
-                if on.size:
-                    jac = np.empty((on.size, 3, self.n_joints))
-                    for k, r in enumerate(on):
-                        p = plants[r]
-                        jac[k] = _frame_jacobian(p.model, p._data, q[r], p._tool_frame,
-                                                 _LOCAL_WORLD_ALIGNED)[:3]
-                    tau = tau.copy()
-                    tau[on] = tau[on] + np.matmul(self._ee_force, jac)
-            if self._friction:
-                tau = self._friction_step(plants, tau, q, dq)
-            elif self._rotor:
-                acc = np.empty_like(tau)
-                for k, p in enumerate(plants):
-                    acc[k] = _aba(p.model, p._data, q[k], dq[k], tau[k])
-                tau = tau - self._armature * acc
-        elif self._viscous is not None:
-            tau = tau - self._viscous * dq
-        states = []
-        for k, p in enumerate(plants):
-            body, ids, c = p._pb_args
-            _set_motors(body, ids, _TORQUE, forces=tau[k].tolist(), physicsClientId=c)
-            _step_simulation(physicsClientId=c)
-            states.append([x[:2] for x in _joint_states(body, ids, physicsClientId=c)])
-        qdq = np.array(states)  # (k, n, 2)
-        # the plants' own q/dq are set only where a plant method reads them (the slow
-        # friction path); the batch holds the state
-        return qdq[:, :, 0].copy(), qdq[:, :, 1].copy()
-
-    def _friction_step(self, plants: list, tau: np.ndarray, q: np.ndarray,
-                       dq: np.ndarray) -> np.ndarray:
-        """The torque handed to PyBullet under Coulomb friction (and rotor inertia): rows
-        whose last pattern was "all sliding" try that pattern batched (one ABA per row, the
-        check elementwise); the others, and those whose check fails, take
-        :meth:`ArmPlant.acceleration` (the single env's decisions, in its order)."""
-        total = tau - np.copysign(self._coulomb, dq)
-        slide = [p._pattern == "slide" for p in plants]
-        if all(slide):  # the common case: one ABA per row, nothing else per row
-            acc = np.array([_aba(p.model, p._data, qk, vk, tk)
-                            for p, qk, vk, tk in zip(plants, q, dq, total, strict=True)])
-        else:
-            acc = np.zeros_like(tau)
-            for k in np.flatnonzero(slide):
-                p = plants[k]
-                acc[k] = _aba(p.model, p._data, q[k], dq[k], total[k])
-        slide = np.array(slide)
-        keep = dq * (dq + self._dt * acc)
-        if not self._all_rub:
-            keep = np.where(self._slides, keep, np.inf)
-        ok = slide & (keep.min(axis=1) > 0.0)
-        for p, t_k, tau_k, ok_k in zip(plants, total, tau, ok.tolist(), strict=True):
-            if ok_k:  # as acceleration() leaves it (the warm start of its own solver)
-                p._f = (t_k, tau_k)
-        if not ok.all():
-            total = total.copy()
-            for k in np.flatnonzero(~ok):
-                p = plants[k]
-                p.q, p.dq = q[k], dq[k]
-                acc[k], total[k] = p.acceleration(tau[k])
-        if self._rotor:
-            return total - self._armature * acc
-        return total
 
     def _observe_rows(self, idx: np.ndarray, q: np.ndarray, dq: np.ndarray, a: np.ndarray,
                       tau_cmd: np.ndarray, tau_dist: np.ndarray, rewards: np.ndarray,
@@ -430,9 +375,19 @@ class ArmTrackingVectorEnv(VectorEnv):
         z = q + self._b_zq[idx, kk]
         qz = self._quantization
         obs = self._obs
-        obs[idx, :n] = np.rint(z / qz) * qz if qz > 0.0 else z
+        lines = self._lines
+        if lines is None:
+            obs[idx, :n] = np.rint(z / qz) * qz if qz > 0.0 else z
+            if self._measure_velocity:
+                obs[idx, n:2 * n] = dq + self._b_zdq[idx, kk]
+        else:  # the single env's delay line, per row: step t's measurement in, t - k's out
+            size = lines.shape[1]
+            slot = steps % size
+            lines[idx, slot, :n] = np.rint(z / qz) * qz if qz > 0.0 else z
+            if self._measure_velocity:
+                lines[idx, slot, n:] = dq + self._b_zdq[idx, kk]
+            obs[idx, :lines.shape[2]] = lines[idx, (steps - self._delay) % size]
         if self._measure_velocity:
-            obs[idx, n:2 * n] = dq + self._b_zdq[idx, kk]
             obs[idx, 2 * n:] = self._b_ref[idx, kk]
             vstd = self._b_zdq_std[idx, kk]
         else:

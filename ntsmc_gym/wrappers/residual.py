@@ -104,7 +104,8 @@ class ActionRepeat(gym.Wrapper):
 
     The reward is the sum over the steps run; the episode ends early if an inner step ends
     it; the last observation and ``info`` are returned, with ``info["repeat_steps"]`` the
-    number of inner steps run.
+    number of inner steps run. ``metadata["render_fps"]`` is the inner one divided by
+    ``repeat`` (a video recorded at the agent's rate plays in real time).
     """
 
     def __init__(self, env: gym.Env, repeat: int = 4) -> None:
@@ -112,6 +113,9 @@ class ActionRepeat(gym.Wrapper):
         if isinstance(repeat, bool) or not isinstance(repeat, int | np.integer) or repeat < 1:
             raise ValueError(f"repeat must be an integer >= 1, got {repeat!r}")
         self.repeat = int(repeat)
+        fps = env.metadata.get("render_fps")
+        if fps:
+            self.metadata = {**env.metadata, "render_fps": float(fps) / self.repeat}
 
     def step(self, action: Any):
         total, steps = 0.0, 0
