@@ -1,5 +1,6 @@
-"""SB3 training: outputs, evaluation through the rollout, statistics as JSON, pickle-free
-loading, resume, export, the train / export-baseline commands and their validation."""
+"""SB3 training: outputs (models as plain parts), evaluation through the rollout, statistics
+as JSON, pickle-free loading, resume, export, the train / export-baseline commands and their
+validation."""
 
 from __future__ import annotations
 
@@ -35,6 +36,7 @@ from ntsmc_gym.apps.training import (
     load_obs_stats,
     load_replay_buffer,
     make_env_fn,
+    model_record_path,
     obs_stats_path,
     portable_path,
     replay_buffer_path,
@@ -42,6 +44,7 @@ from ntsmc_gym.apps.training import (
     save_obs_stats,
     train,
     train_command_line,
+    train_state_path,
 )
 from ntsmc_gym.rollout import make_env
 
@@ -64,11 +67,15 @@ def sac_run(tmp_path_factory):
 def test_run_layout_and_portable_record(sac_run):
     cfg, res = sac_run
     out = Path(cfg.out)
-    assert res.timesteps >= 150 and res.best_model_path == out / "best_model.zip"
-    for model in (out / "model.zip", out / "best_model.zip", out / "checkpoints/step_100.zip"):
+    assert res.timesteps >= 150 and res.best_model_path == out / "best_model.pt"
+    for model in (out / "model.pt", out / "best_model.pt", out / "checkpoints/step_100.pt"):
         assert model.is_file() and obs_stats_path(model).is_file(), model
+        assert model_record_path(model).is_file() and train_state_path(model).is_file()
         assert not model.with_name(model.stem + "_vecnormalize.pkl").exists()  # no pickles
-    assert replay_buffer_path(out / "checkpoints/step_100.zip").is_file()
+        assert not model.with_suffix(".zip").exists()
+    assert replay_buffer_path(out / "checkpoints/step_100.pt").is_file()
+    assert json.loads(model_record_path(out / "model.pt").read_text())["hyperparams"][
+        "train_freq"] == TINY_SAC["train_freq"]
     assert not (out / "evaluations.npz").exists()
     text = (out / "train_config.json").read_text()
     record = json.loads(text)
@@ -90,9 +97,9 @@ def test_best_model_and_its_stats_reproduce_the_recorded_evaluation(sac_run):
     assert history["mean_ep_length"] == [50.0] and 0 < history["mean_rmse"][0] < 0.5
     assert history["best"] == {"timesteps": 100, "mean_reward": history["mean_reward"][0],
                                "mean_rmse": history["mean_rmse"][0]}
-    model = load_model(out / "best_model.zip", "sac", hyperparams=TINY_SAC)
-    stats = load_obs_stats(obs_stats_path(out / "best_model.zip"))
-    spec = load_agent_spec(agent_path(out / "best_model.zip"))
+    model = load_model(out / "best_model.pt", "sac")
+    stats = load_obs_stats(obs_stats_path(out / "best_model.pt"))
+    spec = load_agent_spec(agent_path(out / "best_model.pt"))
     assert spec == cfg.agent_spec()  # the wrappers are recorded beside the model
     env = make_env("puma560", "full", "adaptive", episode_seconds=SHORT)
     try:
@@ -111,23 +118,26 @@ def test_resume_export_and_commands(sac_run, tmp_path, capsys):
 
     cfg, _ = sac_run
     out = Path(cfg.out)
-    ckpt = out / "checkpoints" / "step_100.zip"
+    ckpt = out / "checkpoints" / "step_100.pt"
     res = train(TrainConfig(algo="sac", out=cfg.out, timesteps=250, episode_seconds=SHORT,
                             eval_freq=0, checkpoint_freq=0, resume=str(ckpt),
                             hyperparams=TINY_SAC, progress=False))
     assert 250 <= res.timesteps < 260
     record = json.loads((out / "train_config.json").read_text())
     assert record["timesteps"] == res.timesteps
-    assert record["config"]["resume"] == "run/checkpoints/step_100.zip"
-    assert "--resume run/checkpoints/step_100.zip" in record["command"]
-    # export through the command: slim (no optimizer moments), same actions, portable record
+    assert record["config"]["resume"] == "run/checkpoints/step_100.pt"
+    assert "--resume run/checkpoints/step_100.pt" in record["command"]
+    # export through the command: for inference (no optimizer states), same actions, portable
+    # record
     p = argparse.ArgumentParser()
     export_cmd.add_arguments(p)
     dest = tmp_path / "export"
     assert export_cmd.run(p.parse_args([str(out), "--dest", str(dest), "--which", "model"])) == 0
     assert "exported model" in capsys.readouterr().out
-    assert (dest / "model.zip").stat().st_size < res.model_path.stat().st_size
-    a, b = SB3Predictor(res.model_path), SB3Predictor(dest / "model.zip")
+    assert (dest / "model.pt").is_file() and (dest / "model.json").is_file()
+    assert not train_state_path(dest / "model.pt").exists()
+    assert json.loads((dest / "model.json").read_text())["train_state_sha256"] is None
+    a, b = SB3Predictor(res.model_path), SB3Predictor(dest / "model.pt")
     obs = np.linspace(-1.0, 1.0, a.model.observation_space.shape[0]).astype(np.float32)
     np.testing.assert_array_equal(a.predict(obs)[0], b.predict(obs)[0])
     text = (dest / "train_config.json").read_text()
@@ -144,14 +154,14 @@ def test_resume_export_and_commands(sac_run, tmp_path, capsys):
 
 def test_replay_buffer_round_trips_without_pickle(sac_run):
     cfg, _ = sac_run
-    ckpt = Path(cfg.out) / "checkpoints" / "step_100.zip"
+    ckpt = Path(cfg.out) / "checkpoints" / "step_100.pt"
     env = make_env_fn(cfg.env_kwargs(), cfg.observer, 0,
                       agent=load_agent_spec(agent_path(ckpt)))
     from stable_baselines3.common.vec_env import DummyVecEnv
 
     venv = DummyVecEnv([env])
     try:
-        model = load_model(ckpt, "sac", env=venv, hyperparams=TINY_SAC)
+        model = load_model(ckpt, "sac", env=venv)
         assert model.replay_buffer.pos == 0
         load_replay_buffer(model, replay_buffer_path(ckpt))
         with np.load(replay_buffer_path(ckpt), allow_pickle=False) as data:
@@ -195,20 +205,24 @@ def test_obs_stats_json_is_exact_and_checked(tmp_path):
 
 
 def test_load_model_never_unpickles(monkeypatch, tmp_path, sac_run):
-    """Models load (same actions as SB3's own loader) with cloudpickle disabled; a file
-    carrying an unknown pickled object is refused without running it."""
+    """Models load with cloudpickle disabled (same actions as SB3's own save and load of
+    the model); a legacy zip carrying an unknown pickled object is refused without running
+    it."""
     import stable_baselines3.common.save_util as su
 
     from ntsmc_gym.apps.training import algo_class
 
     cfg, _ = sac_run
-    path = Path(cfg.out) / "model.zip"
+    pt = Path(cfg.out) / "model.pt"
     obs = np.linspace(-1.0, 1.0, 60).astype(np.float32)
+    path = tmp_path / "sb3.zip"  # the same model through SB3's own save and load
+    load_model(pt).save(str(path))
     expected = algo_class("sac").load(str(path), device="cpu").predict(obs, deterministic=True)
     monkeypatch.setattr(su.cloudpickle, "loads", lambda *a, **k: pytest.fail("unpickled"))
-    model = load_model(path, "sac", hyperparams=TINY_SAC)
-    assert model.observation_space.shape == (60,) and model.action_space.shape == (6,)
-    np.testing.assert_array_equal(model.predict(obs, deterministic=True)[0], expected[0])
+    for p in (pt, path):
+        model = load_model(p, "sac", hyperparams=TINY_SAC)
+        assert model.observation_space.shape == (60,) and model.action_space.shape == (6,)
+        np.testing.assert_array_equal(model.predict(obs, deterministic=True)[0], expected[0])
     evil = tmp_path / "evil.zip"
     with zipfile.ZipFile(path) as src, zipfile.ZipFile(evil, "w") as dst:
         for item in src.infolist():
@@ -223,6 +237,8 @@ def test_load_model_never_unpickles(monkeypatch, tmp_path, sac_run):
         load_model(evil, "sac")
     with pytest.raises(ValueError, match="not the td3 MlpPolicy"):
         load_model(path, "td3")
+    with pytest.raises(ValueError, match="is a sac model, not td3"):
+        load_model(pt, "td3")
 
 
 @pytest.mark.slow
@@ -285,7 +301,7 @@ def test_command_line_and_portable_paths(tmp_path, monkeypatch):
     (dict(algo="ppo", scenario="windy"), "unknown scenario"),
     (dict(algo="ppo", observer="magic"), "unknown observer"),
     (dict(algo="ppo", robot="r2d2"), "unknown robot"),
-    (dict(algo="ppo", resume="nowhere.zip"), "does not exist"),
+    (dict(algo="ppo", resume="nowhere.pt"), "does not exist"),
     (dict(algo="td3", hyperparams={"n_epochs": 3}), "unknown td3 hyper-parameter"),
 ])
 def test_bad_config_is_a_value_error(tmp_path, kwargs, message):
@@ -302,18 +318,21 @@ def test_train_checks_output_directory_and_checkpoint(tmp_path, sac_run):
     with pytest.raises(ValueError, match="not empty"):
         check_inputs(TrainConfig(algo="ppo", out=str(busy), timesteps=100))
     cfg, _ = sac_run
-    ckpt = str(Path(cfg.out) / "checkpoints" / "step_100.zip")
+    ckpt = str(Path(cfg.out) / "checkpoints" / "step_100.pt")
     with pytest.raises(ValueError, match="not a ppo model|trained with algo='sac'"):
         check_inputs(TrainConfig(algo="ppo", out=cfg.out, timesteps=1000, resume=ckpt))
     with pytest.raises(ValueError, match="already has 100 steps"):
         check_inputs(TrainConfig(algo="sac", out=cfg.out, timesteps=100, resume=ckpt))
-    copy = tmp_path / "lonely.zip"
-    shutil.copyfile(ckpt, copy)  # no agent record, no statistics beside it
+    copy = tmp_path / "lonely.pt"
+    shutil.copyfile(ckpt, copy)  # no record, agent record or statistics beside it
     resume = TrainConfig(algo="sac", out=str(tmp_path / "new"), timesteps=1000,
                          resume=str(copy))
     with pytest.raises(ValueError, match="has no agent record"):
         check_inputs(resume)
     shutil.copyfile(agent_path(ckpt), agent_path(copy))
+    with pytest.raises(FileNotFoundError, match="model record"):
+        check_inputs(resume)
+    shutil.copyfile(model_record_path(ckpt), model_record_path(copy))
     with pytest.raises(FileNotFoundError, match="statistics"):
         check_inputs(resume)
     with pytest.raises(ValueError, match="trained with base=None"):  # the wrappers must agree
@@ -343,9 +362,11 @@ def test_save_model_writes_statistics_beside_the_model(tmp_path):
     try:
         model = PPO("MlpPolicy", venv, n_steps=32, batch_size=16, device="cpu",
                     policy_kwargs={"net_arch": [8]})
-        path = save_model(model, tmp_path / "m.zip")
+        path = save_model(model, tmp_path / "m.pt")
         assert sorted(q.name for q in tmp_path.iterdir()) == [
-            "m.zip", "m_obs_stats.json"]
+            "m.json", "m.pt", "m_obs_stats.json", "m_train_state.pt"]
+        with pytest.raises(ValueError, match="must end with .pt"):
+            save_model(model, tmp_path / "m.zip")
         assert ObsStats.from_json(json.loads(obs_stats_path(path).read_text())).obs_dim == 30
     finally:
         venv.close()
@@ -385,7 +406,7 @@ def test_signal_saves_a_resumable_checkpoint(sig, tmp_path, cli_command):
     data = json.loads(record.read_text())
     steps = data["timesteps"]
     assert data["status"] == "interrupted" and steps >= 64 and data["wall_time_s"] > 0
-    ckpt = out / "checkpoints" / f"step_{steps}.zip"
+    ckpt = out / "checkpoints" / f"step_{steps}.pt"
     assert ckpt.is_file() and f"--resume {ckpt}" in err.decode()
     done = subprocess.run([*cmd, *args, "--timesteps", str(steps + 64), "--resume", str(ckpt)],
                           capture_output=True, timeout=300)

@@ -146,7 +146,7 @@ def test_train_runs_on_the_adapter_and_resumes(algo, tmp_path):
         venv.close()
     res = train(cfg)
     assert res.timesteps >= 64
-    ckpt = tmp_path / "run" / "checkpoints" / "step_32.zip"
+    ckpt = tmp_path / "run" / "checkpoints" / "step_32.pt"
     assert ckpt.is_file()
     assert replay_buffer_path(ckpt).is_file() == (algo == "sac")
     done = train(TrainConfig(timesteps=96, checkpoint_freq=0, resume=str(ckpt), **kw))

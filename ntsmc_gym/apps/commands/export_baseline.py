@@ -7,7 +7,7 @@ import argparse
 from ntsmc_gym.apps.errors import UserError, user_errors
 
 NAME = "export-baseline"
-HELP = "copy a training run's model (slimmed) and statistics to a baseline directory"
+HELP = "copy a training run's model (for inference) and statistics to a baseline directory"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -15,7 +15,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="the training run's output directory (ntsmc-gym train --out)")
     p.add_argument("--dest", default=None,
                    help="baseline directory to write, e.g. my_baselines/sac (then evaluate "
-                        "--policy my_baselines/sac/model.zip); not inside the installed "
+                        "--policy my_baselines/sac/model.pt); not inside the installed "
                         "package unless --into-package")
     p.add_argument("--into-package", action="store_true",
                    help="maintainers: allow a --dest inside the installed package (replaces a "

@@ -9,8 +9,10 @@
   :func:`load_obs_stats`);
 * :mod:`.agent` - :class:`AgentSpec` (the agent's wrappers: tracking observation, residual
   base, action repeat, reward; JSON beside every model) and :class:`AgentPredictor`;
-* :mod:`.checkpoints` - saving models with their statistics; :func:`load_model` loads an SB3
-  ``.zip`` without unpickling;
+* :mod:`.checkpoints` - models as plain parts (``X.pt`` weights, tensors only, and an
+  ``X.json`` record, :mod:`.model_record`), saved with their statistics; :func:`load_model`
+  rebuilds the SB3 model from them (:mod:`.legacy` still reads the SB3 ``.zip`` of earlier
+  versions, without unpickling);
 * :mod:`.manifest` - the SHA-256 manifest of the shipped checkpoints;
 * :mod:`.evaluation`, :mod:`.callbacks` - periodic evaluation through ``rollout``, best model,
   checkpoints, progress;
@@ -21,19 +23,26 @@ Importing this package does not import torch or SB3 (only :func:`train` and the 
 """
 
 from .agent import (
+    TRAINED_ON,
     AgentPredictor,
     AgentSpec,
+    DeterministicAction,
     agent_path,
     load_agent_spec,
     save_agent_spec,
 )
 from .checkpoints import (
+    build_model,
+    checkpoint_info,
     load_model,
     load_replay_buffer,
+    model_record,
     model_stats,
     read_model_data,
+    read_model_record,
     save_model,
     save_replay_buffer,
+    write_model_files,
 )
 from .config import (
     ALGOS,
@@ -63,9 +72,11 @@ from .paths import (
     FINAL_MODEL,
     TRAIN_CONFIG,
     checkpoint_path,
+    model_record_path,
     obs_stats_path,
     portable_path,
     replay_buffer_path,
+    train_state_path,
 )
 from .train import TrainResult, check_inputs, init_policy, train
 
@@ -75,6 +86,15 @@ __all__ = [
     "AgentPredictor",
     "AgentSpec",
     "AgentVecEnv",
+    "DeterministicAction",
+    "TRAINED_ON",
+    "build_model",
+    "checkpoint_info",
+    "model_record",
+    "model_record_path",
+    "read_model_record",
+    "train_state_path",
+    "write_model_files",
     "agent_path",
     "check_shipped",
     "init_policy",

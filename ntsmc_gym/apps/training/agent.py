@@ -22,7 +22,13 @@ File layout::
                      "layout": {"e": [0, 6], ...}},
      "action_repeat": 4,
      "residual": {"base": "pd", "params": {...}, "gains_source": "...", "alpha": 0.1} | null,
-     "reward": {...TrackingReward keywords...}}
+     "reward": {...TrackingReward keywords...},
+     "trained_on": {"robot": "puma560", "scenario": "full", "observer": "adaptive"}}
+
+``trained_on`` names the environment of the training run (a URDF or tuned-observer path as
+recorded in ``train_config.json``, i.e. portable); records written before it existed load
+with ``None`` for each (unknown). :attr:`AgentSpec.trained_on` is what a caller checks
+before running an agent on another robot.
 """
 
 from __future__ import annotations
@@ -39,20 +45,24 @@ import numpy as np
 from ntsmc_gym.apps.outputs import atomic_write_json
 
 from .manifest import read_checked_json
+from .paths import model_stem
 
-__all__ = ["AGENT_FORMAT", "AgentPredictor", "AgentSpec", "agent_path", "load_agent_spec",
-           "save_agent_spec"]
+__all__ = ["AGENT_FORMAT", "TRAINED_ON", "AgentPredictor", "AgentSpec", "DeterministicAction",
+           "agent_path", "load_agent_spec", "save_agent_spec"]
 
 AGENT_FORMAT = "ntsmc-gym/agent"
 _REWARD_KEYS = ("error_scale", "error_clip", "action_rate_weight", "action_weight", "gamma",
                 "termination_reward")
 
 
+#: the environment fields of :attr:`AgentSpec.trained_on`
+TRAINED_ON = ("robot", "scenario", "observer")
+
+
 def agent_path(model_path: str | os.PathLike) -> Path:
-    """``X.zip`` -> ``X_agent.json``."""
+    """``X.pt`` (or a legacy ``X.zip``) -> ``X_agent.json``."""
     p = Path(model_path)
-    stem = p.name[:-4] if p.name.endswith(".zip") else p.name
-    return p.with_name(stem + "_agent.json")
+    return p.with_name(model_stem(p) + "_agent.json")
 
 
 @dataclass(frozen=True)
@@ -68,6 +78,8 @@ class AgentSpec:
         gains_source: where they came from (``"default"`` or a gains file name).
         alpha: residual authority, fraction of τ_max.
         reward: :class:`~ntsmc_gym.wrappers.TrackingReward` keywords (training only).
+        robot, scenario, observer: what it was trained on (the training run's names, or
+            portable paths); ``None``: unknown (a record of an earlier version).
     """
 
     algo: str
@@ -78,6 +90,9 @@ class AgentSpec:
     gains_source: str = "default"
     alpha: float = 0.1
     reward: dict[str, Any] = field(default_factory=dict)
+    robot: str | None = None
+    scenario: str | None = None
+    observer: str | None = None
 
     def __post_init__(self) -> None:
         from ntsmc_gym.wrappers import TrackingConfig
@@ -114,10 +129,25 @@ class AgentSpec:
                 json.dumps(getattr(self, name), allow_nan=False)
             except (TypeError, ValueError) as exc:
                 raise ValueError(f"{name} must be plain JSON values ({exc})") from None
+        for name in TRAINED_ON:
+            v = getattr(self, name)
+            if v is not None and (not isinstance(v, str) or not v):
+                raise ValueError(f"{name} (trained on) must be a non-empty string or None, "
+                                 f"got {v!r}")
 
     @property
     def residual(self) -> bool:
         return self.base is not None
+
+    @property
+    def trained_on(self) -> dict[str, str | None]:
+        """``{"robot": ..., "scenario": ..., "observer": ...}`` of the training run; a value
+        is ``None`` where the record does not say (records of earlier versions).
+
+        >>> AgentSpec(algo="sac", robot="puma560", scenario="full").trained_on
+        {'robot': 'puma560', 'scenario': 'full', 'observer': None}
+        """
+        return {name: getattr(self, name) for name in TRAINED_ON}
 
     # ------------------------------------------------------------------ JSON
     def to_json(self, n_joints: int | None = None) -> dict[str, Any]:
@@ -132,7 +162,8 @@ class AgentSpec:
                 "residual": None if self.base is None else {
                     "base": self.base, "params": dict(self.base_params),
                     "gains_source": self.gains_source, "alpha": self.alpha},
-                "reward": dict(self.reward)}
+                "reward": dict(self.reward),
+                "trained_on": self.trained_on}
 
     @classmethod
     def from_json(cls, data: Any) -> AgentSpec:
@@ -150,9 +181,13 @@ class AgentSpec:
                 kw = dict(base=res["base"], base_params=dict(res.get("params", {})),
                           gains_source=str(res.get("gains_source", "default")),
                           alpha=res["alpha"])
+            trained = data.get("trained_on") or {}
+            if not isinstance(trained, dict) or set(trained) - set(TRAINED_ON):
+                raise ValueError(f"trained_on must be an object with keys among "
+                                 f"{list(TRAINED_ON)}, got {trained!r}")
             spec = cls(algo=data["algo"], tracking=dict(obs["config"]),
                        action_repeat=data["action_repeat"], reward=dict(data.get("reward", {})),
-                       **kw)
+                       **{k: trained.get(k) for k in TRAINED_ON}, **kw)
         except (KeyError, TypeError, AttributeError) as exc:
             raise ValueError(f"malformed {AGENT_FORMAT} document ({type(exc).__name__}: "
                              f"{exc})") from None
@@ -205,6 +240,77 @@ def load_agent_spec(path: str | os.PathLike) -> AgentSpec:
         raise ValueError(f"agent record {str(p)!r}: {exc}") from None
 
 
+class DeterministicAction:
+    """``model.predict(row, deterministic=True)[0]`` for one observation row, without SB3's
+    per-call wrapping (about 0.5 to 1 ms a call: training-mode switch, observation checks
+    and copies, the action distribution object).
+
+    Does what ``BasePolicy.predict`` does for a Box observation and a Box action, in the same
+    order and with the same dtypes: the row as a tensor of its own dtype (the policy's
+    feature extractor casts it to float32, as in SB3), under ``torch.no_grad()`` the
+    network's deterministic action, then ``policy.unscale_action`` for squashed policies
+    (SAC, TD3) or ``np.clip`` to the action bounds (PPO). The deterministic action is read
+    from the network directly where SB3's is exactly that expression: PPO's Gaussian mean
+    (``action_net`` on the actor latent), SAC's ``tanh`` of its mean (the log-std head is not
+    needed), TD3's actor; any other policy goes through ``policy._predict``. Actions are bit
+    for bit SB3's (``tests/test_rl_checkpoints.py``, all six shipped agents).
+    """
+
+    def __init__(self, model: Any) -> None:
+        from gymnasium import spaces
+
+        self.policy = model.policy
+        space = model.action_space
+        if not isinstance(space, spaces.Box) or \
+                not isinstance(model.observation_space, spaces.Box):
+            raise ValueError("DeterministicAction needs Box observation and action spaces")
+        self.obs_shape = tuple(model.observation_space.shape)
+        self.shape = tuple(space.shape)
+        self.low, self.high = space.low, space.high
+        self.squash = bool(self.policy.squash_output)
+        self.forward = _deterministic_forward(self.policy)
+
+    def __call__(self, observation: np.ndarray) -> np.ndarray:
+        import torch
+
+        if self.policy.training:  # SB3 switches to eval mode on every call
+            self.policy.set_training_mode(False)
+        x = torch.as_tensor(np.asarray(observation).reshape((-1, *self.obs_shape)))
+        with torch.no_grad():
+            actions = self.forward(x)
+        a = actions.cpu().numpy().reshape((-1, *self.shape))
+        a = self.policy.unscale_action(a) if self.squash else np.clip(a, self.low, self.high)
+        return a[0]
+
+
+def _deterministic_forward(policy: Any) -> Any:
+    """``x -> policy._predict(x, deterministic=True)``, by the network's own layers where
+    that is all SB3 computes (see :class:`DeterministicAction`)."""
+    import torch
+    from stable_baselines3.common.distributions import (
+        DiagGaussianDistribution,
+        SquashedDiagGaussianDistribution,
+    )
+    from stable_baselines3.common.policies import ActorCriticPolicy, BaseModel
+    from stable_baselines3.sac.policies import SACPolicy
+    from stable_baselines3.td3.policies import TD3Policy
+
+    if type(policy) is ActorCriticPolicy and \
+            type(policy.action_dist) is DiagGaussianDistribution:  # PPO's mean action
+        extractor, mlp, head = (policy.pi_features_extractor, policy.mlp_extractor,
+                                policy.action_net)
+        return lambda x: head(mlp.forward_actor(BaseModel.extract_features(policy, x,
+                                                                           extractor)))
+    if type(policy) is SACPolicy and not policy.actor.use_sde and \
+            type(policy.actor.action_dist) is SquashedDiagGaussianDistribution:
+        actor = policy.actor  # the mode of the squashed Gaussian: tanh(mean)
+        return lambda x: torch.tanh(actor.mu(actor.latent_pi(
+            BaseModel.extract_features(actor, x, actor.features_extractor))))
+    if type(policy) is TD3Policy:
+        return policy.actor
+    return lambda x: policy._predict(x, deterministic=True)
+
+
 class AgentPredictor:
     """A trained agent on a plain observed env, behind SB3's ``predict``: one observation
     (d,) or a batch (B, d) of a vector env, per-row memory reset where ``episode_start``.
@@ -217,7 +323,9 @@ class AgentPredictor:
     The network is asked one row at a time even in a batch: torch's float32 matrix products
     round differently for a batch of B rows than for one (measured: 1e-8 to 1e-7 rad apart
     after 0.4 s on ``full``), and an episode must not depend on the batch it ran in. The
-    features, the base controller and the environment stay batched.
+    features, the base controller and the environment stay batched. A deterministic row
+    goes through :class:`DeterministicAction` (SB3's ``predict`` without its per-call
+    overhead, same actions bit for bit); ``deterministic=False`` through ``model.predict``.
 
     Args:
         model: the SB3 model. stats: its :class:`~.obs_stats.ObsStats` (or ``None``).
@@ -242,6 +350,7 @@ class AgentPredictor:
                              f"{expected}")
         self.base = spec.make_base(env)
         self.n = ts.n_joints
+        self._act = DeterministicAction(model)
         self._k = np.zeros(0, dtype=np.int64)  # (B,) calls since each row's episode start
         self._agent = np.zeros((0, self.n), dtype=np.float32)  # (B, n) last network actions
 
@@ -272,7 +381,10 @@ class AgentPredictor:
         due = self._k % self.spec.action_repeat == 0
         for i in np.flatnonzero(due):  # one row per call: see the class doc
             f = feat[i] if self.stats is None else self.stats.normalize(feat[i])
-            a, _ = self.model.predict(f, deterministic=deterministic)
+            if deterministic:
+                a = self._act(f)
+            else:
+                a, _ = self.model.predict(f, deterministic=False)
             self._agent[i] = np.asarray(a, dtype=np.float32).reshape(self.n)
         self._k += 1
         if self.base is None:

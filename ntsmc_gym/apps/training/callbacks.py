@@ -46,7 +46,7 @@ class PeriodicEvaluation(_Periodic):
     (:func:`~.evaluation.evaluate_predictor` on a vector env of one row per seed, the agent
     run by :class:`~.agent.AgentPredictor` with the current observation statistics, exactly
     as ``evaluate`` will run it), append to ``out/evaluations.json``, and save
-    ``out/best_model.zip`` (+ its statistics and agent record) on a new best (lowest mean
+    ``out/best_model.pt`` (+ its record, statistics and agent record) on a new best (lowest mean
     tracking RMSE). Also logs ``eval/*`` to TensorBoard."""
 
     def __init__(self, cfg: TrainConfig, out: Path, history: EvalHistory,
@@ -94,8 +94,8 @@ class PeriodicEvaluation(_Periodic):
 
 
 class Checkpoints(_Periodic):
-    """Every ``every`` steps: ``out/checkpoints/step_<N>.zip`` with statistics and, for
-    off-policy algorithms, the replay buffer (``.npz``)."""
+    """Every ``every`` steps: ``out/checkpoints/step_<N>.pt`` with its record, statistics,
+    optimizer states and, for off-policy algorithms, the replay buffer (``.npz``)."""
 
     def __init__(self, every: int, out: Path, agent: Any = None) -> None:
         super().__init__(every)

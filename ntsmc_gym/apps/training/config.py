@@ -208,7 +208,8 @@ class TrainConfig:
         scenario, observer, robot: the environment (as for ``evaluate``).
         seed: seed of the learner and of the training episodes (>= 0).
         n_envs: training environments (rows of one vector env in this process when > 1).
-        resume: a checkpoint ``.zip`` to continue from (its statistics beside it).
+        resume: a checkpoint ``X.pt`` to continue from (its record, statistics and agent
+            record beside it; a legacy SB3 ``.zip`` of an earlier version is read too).
         episode_seconds: episode length, s (``None``: the scenario's default, 4 s).
         eval_freq: environment steps between evaluations (0: none); the best model is kept.
         eval_episodes: episodes per evaluation (seeds ``EVAL_SEED_OFFSET + i``).
@@ -227,6 +228,7 @@ class TrainConfig:
         tracking: :class:`~ntsmc_gym.wrappers.TrackingConfig` overrides.
         reward: :class:`~ntsmc_gym.wrappers.TrackingReward` overrides (``gamma`` comes from
             the hyper-parameters).
+        env: further environment knobs (``gym.make`` keywords, ``--env``).
 
     ``timesteps``, ``eval_freq`` and ``checkpoint_freq`` count agent steps; each is
     ``action_repeat`` control steps of the env.
@@ -256,10 +258,13 @@ class TrainConfig:
     action_repeat: int = 4
     tracking: dict[str, Any] = field(default_factory=dict)
     reward: dict[str, Any] = field(default_factory=dict)
+    env: dict[str, Any] = field(default_factory=dict)
 
     def agent_spec(self, resolve: bool = True) -> Any:
         """The :class:`~.agent.AgentSpec` of this run (``ValueError`` on bad options); with
-        ``resolve`` the base's gains are looked up (``resolve_gains``) and frozen into it."""
+        ``resolve`` the base's gains are looked up (``resolve_gains``) and frozen into it.
+        It records the robot, scenario and observer trained on (:attr:`~.agent.AgentSpec.
+        trained_on`)."""
         from .agent import AgentSpec
 
         if "gamma" in self.reward:
@@ -276,10 +281,12 @@ class TrainConfig:
             params, source = resolve_gains(self.base, self.robot, self.scenario,
                                            self.base_gains)
         reward = {**self.reward, "gamma": float(self.hyperparams_full().get("gamma", 0.99))}
+        where = self.portable()  # a URDF or tuned-observer path as train_config.json has it
         return AgentSpec(algo=self.algo, tracking=dict(self.tracking),
                          action_repeat=self.action_repeat, base=self.base,
                          base_params=params, gains_source=source, alpha=self.alpha,
-                         reward=reward)
+                         reward=reward, robot=str(where["robot"]),
+                         scenario=str(where["scenario"]), observer=str(where["observer"]))
 
     def validate(self) -> None:
         """Check names and numbers (no env is built); ``ValueError`` naming the bad field."""
@@ -308,8 +315,8 @@ class TrainConfig:
             raise ValueError("out (the output directory) is empty")
         if self.resume is not None and Path(self.resume).is_dir():
             raise ValueError(f"resume checkpoint {self.resume!r} is a directory: expected a "
-                             "checkpoint .zip file, e.g. <run>/checkpoints/step_<N>.zip or "
-                             "<run>/model.zip")
+                             "checkpoint .pt file, e.g. <run>/checkpoints/step_<N>.pt or "
+                             "<run>/model.pt")
         if self.resume is not None and not Path(self.resume).is_file():
             raise ValueError(f"resume checkpoint {self.resume!r} does not exist")
         if not isinstance(self.hyperparams, dict):
@@ -352,7 +359,7 @@ class TrainConfig:
                                   reward_effort_weight=self.reward_effort_weight)
         if self.episode_seconds is not None:
             kw["episode_seconds"] = float(self.episode_seconds)
-        return kw
+        return {**kw, **self.env}
 
     def env_kwargs(self) -> dict[str, Any]:
         """``gym.make`` keywords: robot, scenario and :meth:`env_overrides`."""
@@ -412,6 +419,8 @@ def train_command_line(cfg: TrainConfig) -> str:
         parts += ["--tracking", f"{key}={json.dumps(value)}"]
     for key, value in sorted(cfg.reward.items()):
         parts += ["--reward", f"{key}={json.dumps(value)}"]
+    for key, value in sorted(cfg.env.items()):
+        parts += ["--env", f"{key}={json.dumps(value)}"]
     for key, value in sorted(cfg.hyperparams.items()):
         parts += ["--hyperparam", f"{key}={json.dumps(value, separators=(',', ':'))}"]
     if d["resume"] is not None:

@@ -1,17 +1,22 @@
 """Export a run's model to a baseline directory (into the package's ``ntsmc_gym/baselines/<algo>``
 only when asked, ``into_package``), and the table of the committed baselines.
 
-``export_baseline(run, dest)`` writes ``dest/model.zip`` (slimmed for inference: the
-optimizers' moment estimates are dropped, the policy is unchanged), ``model_obs_stats.json``,
-``model_agent.json`` (the agent's wrappers, :mod:`.agent`) and ``train_config.json`` (the
-run's record with portable paths and its evaluation history). The files are staged first
-and moved into ``dest`` at the end, the model last. When ``dest`` is a directory of the
-package's baselines (or its parent holds a ``MANIFEST.json``), the SHA-256 of the new files
-is recorded in that manifest (:mod:`.manifest`).
+``export_baseline(run, dest)`` writes ``dest/model.pt`` and ``dest/model.json`` (the policy
+weights and the record that rebuilds the model, :mod:`.checkpoints`; for inference: no
+optimizer states), ``model_obs_stats.json``, ``model_agent.json`` (the agent's wrappers and
+what it was trained on, :mod:`.agent`) and ``train_config.json`` (the run's record with
+portable paths and its evaluation history). The files are staged first and moved into
+``dest`` at the end, the model's record last; a legacy ``dest/model.zip`` or
+``model_train_state.pt`` left from an earlier export is removed. A run of an earlier
+version (``model.zip``, ``best_model.zip``) is exported the same way (its zip read by the
+legacy loader), so exporting also converts. When ``dest`` is a directory of the package's
+baselines (or its parent holds a ``MANIFEST.json``), the SHA-256 of the new files is
+recorded in that manifest (:mod:`.manifest`).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -26,13 +31,22 @@ import numpy as np
 from ntsmc_gym import PACKAGE_DIR
 from ntsmc_gym.apps.outputs import atomic_write_json, check_output_path
 
-from .agent import agent_path, load_agent_spec, save_agent_spec
-from .checkpoints import load_model
+from .agent import TRAINED_ON, agent_path, load_agent_spec, save_agent_spec
+from .checkpoints import load_model, write_model_files
 from .config import ALGOS, TrainConfig, train_command_line
 from .evaluation import EvalHistory
 from .manifest import MANIFEST, PACKAGE_BASELINES, update_manifest
 from .obs_stats import load_obs_stats, save_obs_stats
-from .paths import EVALUATIONS, FINAL_MODEL, TRAIN_CONFIG, obs_stats_path
+from .paths import (
+    EVALUATIONS,
+    FINAL_MODEL,
+    LEGACY_SUFFIX,
+    MODEL_SUFFIX,
+    TRAIN_CONFIG,
+    model_record_path,
+    obs_stats_path,
+    train_state_path,
+)
 
 __all__ = ["BASELINE_NAMES", "WHICH", "PreparedExport", "baselines_table", "export_baseline",
            "prepare_export", "write_export"]
@@ -52,6 +66,7 @@ class PreparedExport:
     which: str
     record: dict[str, Any]
     model: Any
+    source: Path | None = None  # the model file read (X.pt, or a legacy X.zip)
 
 
 def inside_package(path: str | os.PathLike) -> bool:
@@ -82,10 +97,12 @@ def prepare_export(run_dir: str | os.PathLike, dest: str | os.PathLike,
     run = Path(run_dir)
     if run.is_file():
         raise ValueError(f"run directory {str(run_dir)!r} is a file: expected the output "
-                         "directory of ntsmc-gym train (holding model.zip, best_model.zip)")
+                         "directory of ntsmc-gym train (holding model.pt, best_model.pt)")
     if not run.is_dir():
         raise ValueError(f"run directory {str(run_dir)!r} does not exist")
-    src = run / f"{which}.zip"
+    src = run / f"{which}{MODEL_SUFFIX}"
+    if not src.is_file() and (run / f"{which}{LEGACY_SUFFIX}").is_file():
+        src = run / f"{which}{LEGACY_SUFFIX}"  # a run of an earlier version
     if not src.is_file():
         raise ValueError(f"{str(src)!r} does not exist (a run without evaluations has no "
                          "best_model: export --which model)")
@@ -102,7 +119,7 @@ def prepare_export(run_dir: str | os.PathLike, dest: str | os.PathLike,
         raise ValueError(f"{str(run / TRAIN_CONFIG)!r} names an unknown algo {algo!r}")
     check_output_path(dest, kind="directory")
     model = load_model(src, algo, hyperparams=record.get("hyperparams"))
-    return PreparedExport(run, Path(dest), which, record, model)
+    return PreparedExport(run, Path(dest), which, record, model, src)
 
 
 def _evaluations(run: Path) -> dict[str, list] | None:
@@ -129,18 +146,20 @@ def _portable_record(record: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-def write_export(prep: PreparedExport) -> Path:
-    """Write a prepared export into ``prep.dest``; returns ``dest/model.zip``."""
-    import torch
+def _agent_record(prep: PreparedExport, src: Path) -> Any:
+    """The run's agent record, with what it was trained on filled in from the run's
+    configuration where the record does not say (records of earlier versions)."""
+    spec = load_agent_spec(agent_path(src))
+    config = _portable_record(prep.record)["config"]  # paths as train_config.json has them
+    missing = {k: str(config[k]) for k in TRAINED_ON
+               if getattr(spec, k) is None and isinstance(config.get(k), str) and config[k]}
+    return dataclasses.replace(spec, **missing) if missing else spec
 
-    model, src, dest = prep.model, prep.run / f"{prep.which}.zip", prep.dest
-    for owner in (model.policy, getattr(model, "actor", None), getattr(model, "critic", None)):
-        opt = getattr(owner, "optimizer", None) if owner is not None else None
-        if isinstance(opt, torch.optim.Optimizer):
-            opt.state.clear()
-    ent_opt = getattr(model, "ent_coef_optimizer", None)
-    if isinstance(ent_opt, torch.optim.Optimizer):
-        ent_opt.state.clear()
+
+def write_export(prep: PreparedExport) -> Path:
+    """Write a prepared export into ``prep.dest``; returns ``dest/model.pt``."""
+    model, dest = prep.model, prep.dest
+    src = prep.source or prep.run / f"{prep.which}{MODEL_SUFFIX}"
     out = _portable_record(prep.record)
     out["exported_from"] = prep.which
     evaluations = _evaluations(prep.run)
@@ -148,18 +167,23 @@ def write_export(prep: PreparedExport) -> Path:
         out["evaluations"] = evaluations
     dest.mkdir(parents=True, exist_ok=True)
     target = dest / FINAL_MODEL
+    record = model_record_path(target)
     staging = Path(tempfile.mkdtemp(prefix=".export-", dir=dest))
     try:
-        model.save(str(staging / FINAL_MODEL))
+        write_model_files(model, staging / FINAL_MODEL, train_state=False)
         save_obs_stats(load_obs_stats(obs_stats_path(src)), obs_stats_path(staging / FINAL_MODEL))
         if agent_path(src).is_file():
-            save_agent_spec(load_agent_spec(agent_path(src)), agent_path(staging / FINAL_MODEL),
+            save_agent_spec(_agent_record(prep, src), agent_path(staging / FINAL_MODEL),
                             int(model.action_space.shape[0]))
         atomic_write_json(staging / TRAIN_CONFIG, out)
+        last = (FINAL_MODEL, record.name)
         for name in sorted(p.name for p in staging.iterdir()):
-            if name != FINAL_MODEL:
+            if name not in last:
                 os.replace(staging / name, dest / name)
-        os.replace(staging / FINAL_MODEL, target)
+        for name in last:  # the weights, then the record that names their SHA-256
+            os.replace(staging / name, dest / name)
+        for stale in (dest / f"{target.stem}{LEGACY_SUFFIX}", train_state_path(target)):
+            stale.unlink(missing_ok=True)
     finally:
         shutil.rmtree(staging, ignore_errors=True)
     parent = dest.resolve().parent
@@ -170,8 +194,8 @@ def write_export(prep: PreparedExport) -> Path:
 
 def export_baseline(run_dir: str | os.PathLike, dest: str | os.PathLike,
                     which: str = "best_model", *, into_package: bool = False) -> Path:
-    """Copy a run's ``which`` model (slimmed) and statistics to ``dest``; returns
-    ``dest/model.zip``. See the module docstring and :func:`prepare_export`."""
+    """Copy a run's ``which`` model (for inference) and statistics to ``dest``; returns
+    ``dest/model.pt``. See the module docstring and :func:`prepare_export`."""
     return write_export(prepare_export(run_dir, dest, which, into_package=into_package))
 
 
@@ -180,7 +204,7 @@ def baselines_table(root: str | os.PathLike | None = None) -> str:
     root = Path(root) if root is not None else PACKAGE_DIR / "baselines"
     lines = ["| agent | algo | base | agent steps | control steps | wall time (s) | "
              "agent steps/s | env steps/s | n_envs | best eval at step | "
-             "best eval RMSE (rad) | model.zip (kB) |",
+             "best eval RMSE (rad) | model.pt (kB) |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for name in BASELINE_NAMES:
         f = root / name / TRAIN_CONFIG

@@ -4,7 +4,7 @@ A baselines directory (``ntsmc_gym/baselines``) holds one sub-directory per agen
 ``MANIFEST.json``::
 
     {"format": "ntsmc-gym/baseline-manifest", "version": 1,
-     "files": {"sac-residual/model.zip": "<sha256 hex>", ...}}
+     "files": {"sac-residual/model.pt": "<sha256 hex>", ...}}
 
 :func:`check_shipped` is called by every loader (:func:`~.checkpoints.load_model`,
 :func:`~.obs_stats.load_obs_stats`, :func:`~.agent.load_agent_spec`) on the file it is about

@@ -5,7 +5,7 @@ needs, as numbers: the running mean/variance/count of the observations (and of t
 discounted return, for resuming a run that normalizes rewards), the clip bounds and epsilon.
 Floats are written with Python's shortest round-trip repr, so a save/load cycle is exact.
 
-File layout (``X_obs_stats.json`` beside ``X.zip``)::
+File layout (``X_obs_stats.json`` beside the model ``X.pt``)::
 
     {"format": "ntsmc-gym/obs-stats", "version": 1,
      "norm_obs": true, "clip_obs": 10.0, "epsilon": 1e-08,

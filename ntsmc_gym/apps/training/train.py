@@ -5,23 +5,25 @@ state estimator (adaptive UKF by default), turned into tracking features by the 
 stack (:class:`~.agent.AgentSpec`: optional residual on a base controller, tracking
 observation, action repeat, tracking reward). PPO's observations and rewards are normalized
 by SB3's ``VecNormalize`` (SAC and TD3 take the pre-scaled features as they are); the
-statistics and the agent record (``X_agent.json``) are saved next to every model file.
+statistics and the agent record (``X_agent.json``) are saved next to every model file, the
+model itself as plain parts (:mod:`.checkpoints`: ``X.pt`` weights, tensors only, and the
+``X.json`` record that rebuilds it).
 
 Every agent starts with a zero mean action and a small standard deviation
 (:func:`init_policy`): a residual agent as its base controller, a pure agent as zero torque.
 
 Output directory (``train(config)``)::
 
-    model.zip (+ model_obs_stats.json)              final model
-    best_model.zip (+ best_model_obs_stats.json)    best periodic evaluation
-    checkpoints/step_<N>.zip (+ statistics, + _replay_buffer.npz for SAC/TD3)
+    model.pt + model.json (+ _obs_stats.json, _agent.json, _train_state.pt)   final model
+    best_model.pt + best_model.json (+ the same)    best periodic evaluation
+    checkpoints/step_<N>.pt + step_<N>.json (+ the same, + _replay_buffer.npz for SAC/TD3)
     evaluations.json                                evaluation history (.evaluation)
     tb/                                             TensorBoard logs
     train_config.json                               command, configuration, steps, wall time
 
 On Ctrl-C, or SIGTERM (``kill``, ``timeout``, a batch scheduler; also the only way to stop a
 run started with SIGINT ignored, as ``nohup … &`` does), the run saves a resumable checkpoint
-``checkpoints/step_<N>.zip``, records ``"status": "interrupted"`` with its steps and wall time,
+``checkpoints/step_<N>.pt``, records ``"status": "interrupted"`` with its steps and wall time,
 and raises ``KeyboardInterrupt``.
 """
 
@@ -42,8 +44,8 @@ import numpy as np
 
 from ntsmc_gym.apps.outputs import atomic_write_json, check_output_path
 
-from .agent import AgentSpec, agent_path, load_agent_spec
-from .checkpoints import load_model, load_replay_buffer, read_model_data, save_model
+from .agent import TRAINED_ON, AgentSpec, agent_path, load_agent_spec
+from .checkpoints import checkpoint_info, load_model, load_replay_buffer, save_model
 from .config import LOG_STD_INIT, TrainConfig, algo_class, policy_kwargs, train_command_line
 from .evaluation import EvalHistory
 from .obs_stats import load_obs_stats
@@ -77,8 +79,8 @@ def check_inputs(cfg: TrainConfig) -> None:
     """Everything :func:`train` needs, checked before any work: the config, the output
     directory (creatable; empty, or a previous run when resuming), the environment (one is
     built and closed: robot, scenario, observer, options) and the resume checkpoint
-    (an SB3 model of ``cfg.algo`` for this observation, statistics beside it, fewer steps
-    than ``cfg.timesteps``).
+    (a model of ``cfg.algo`` for this observation, trained on the same robot, scenario and
+    observer, statistics beside it, fewer steps than ``cfg.timesteps``).
 
     Raises:
         ValueError: naming the first problem found.
@@ -90,7 +92,7 @@ def check_inputs(cfg: TrainConfig) -> None:
     if out.is_dir() and any(out.iterdir()):
         if cfg.resume is None:
             raise ValueError(f"output directory {cfg.out!r} is not empty: choose a new one, or "
-                             "continue the run in it with --resume <checkpoint .zip>")
+                             "continue the run in it with --resume <checkpoint .pt>")
         if not (out / TRAIN_CONFIG).is_file():
             raise ValueError(f"output directory {cfg.out!r} is not empty and holds no "
                              f"training run ({TRAIN_CONFIG}): choose a new or empty one")
@@ -103,20 +105,18 @@ def check_inputs(cfg: TrainConfig) -> None:
         env.close()
     if cfg.resume is None:
         return
-    data = read_model_data(cfg.resume)
-    module = str(data.get("policy_class", {}).get("__module__", ""))
-    expected = algo_class(cfg.algo).policy_aliases["MlpPolicy"].__module__
-    if module != expected:
+    info = checkpoint_info(cfg.resume, strict=True)
+    if info.algo != cfg.algo:
         raise ValueError(f"resume checkpoint {cfg.resume!r} is not a {cfg.algo} model "
-                         f"(policy from {module or 'nowhere'!r})")
-    saved = tuple(data.get("observation_space", {}).get("_shape", ()))
+                         f"(it is {info.algo or 'no known algorithm'})")
+    saved = info.obs_shape
     if saved != obs_shape:
         raise ValueError(f"resume checkpoint {cfg.resume!r} takes observations of shape {saved}"
                          f", observer {cfg.observer!r} gives {obs_shape}")
     stats = load_obs_stats(obs_stats_path(cfg.resume))
     if (stats.obs_dim,) != obs_shape:
         raise ValueError(f"statistics beside {cfg.resume!r} are for shape ({stats.obs_dim},)")
-    steps = int(data.get("num_timesteps", 0))
+    steps = info.num_timesteps
     if steps >= cfg.timesteps:
         raise ValueError(f"checkpoint {cfg.resume!r} already has {steps} steps >= "
                          f"timesteps {cfg.timesteps}")
@@ -125,7 +125,9 @@ def check_inputs(cfg: TrainConfig) -> None:
 def run_agent_spec(cfg: TrainConfig) -> AgentSpec:
     """The agent of a run: :meth:`TrainConfig.agent_spec` (base gains resolved now), or, when
     resuming, the record beside the checkpoint (its gains frozen), which must agree with
-    ``cfg`` on everything but the gains. ``ValueError`` otherwise."""
+    ``cfg`` on everything but the gains, including the robot, scenario and observer it was
+    trained on (a record that does not name them keeps them unknown). ``ValueError``
+    otherwise."""
     spec = cfg.agent_spec()
     if cfg.resume is None or not agent_path(cfg.resume).is_file():
         if cfg.resume is not None:
@@ -133,8 +135,14 @@ def run_agent_spec(cfg: TrainConfig) -> AgentSpec:
                              f"{str(agent_path(cfg.resume))!r}")
         return spec
     saved = load_agent_spec(agent_path(cfg.resume))
-    for name in ("algo", "tracking", "action_repeat", "base", "alpha", "reward"):
-        if getattr(saved, name) != getattr(spec, name):
+
+    def value(s: AgentSpec, name: str) -> Any:  # a URDF or tuned-observer path: its file name
+        v = getattr(s, name)
+        return Path(v).name if name in TRAINED_ON else v
+
+    known = tuple(k for k in TRAINED_ON if getattr(saved, k) is not None)
+    for name in ("algo", "tracking", "action_repeat", "base", "alpha", "reward", *known):
+        if value(saved, name) != value(spec, name):
             raise ValueError(f"resume checkpoint {cfg.resume!r} was trained with {name}="
                              f"{getattr(saved, name)!r}, this run asks for "
                              f"{getattr(spec, name)!r}")
