@@ -17,6 +17,7 @@ from collections.abc import Sequence
 from types import ModuleType
 from typing import NoReturn
 
+from ntsmc_gym import __version__
 from ntsmc_gym.apps.commands import COMMANDS
 from ntsmc_gym.apps.errors import UserError
 
@@ -49,6 +50,7 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, ModuleType]]:
         description="NN-NTSMC, classical controllers and SB3 baselines on a simulated 6-DOF arm "
                     "under hidden noise, disturbances and model errors.",
     )
+    parser.add_argument("--version", action="version", version=f"ntsmc-gym {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
     by_name = {}
