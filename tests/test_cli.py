@@ -49,12 +49,13 @@ def tiny_checkpoint(tmp_path_factory):
                "--hyperparam", "n_steps=64", "--hyperparam", "batch_size=64",
                "--hyperparam", "n_epochs=1", "--no-progress"])
     assert rc == 0
-    assert (out / "model.zip").is_file() and (out / "model_obs_stats.json").is_file()
+    assert (out / "model.pt").is_file() and (out / "model_obs_stats.json").is_file()
+    assert (out / "model.json").is_file()
     cfg = json.loads((out / "train_config.json").read_text())
     assert cfg["config"]["algo"] == "ppo" and cfg["timesteps"] >= 200
     assert cfg["config"]["observer"] == "adaptive" and cfg["config"]["scenario"] == "full"
     assert list((out / "tb").iterdir())  # TensorBoard logs
-    return out / "model.zip"
+    return out / "model.pt"
 
 
 @pytest.mark.slow

@@ -34,7 +34,7 @@ pytestmark = pytest.mark.slow
 
 #: cases per subcommand (at least 500 in all)
 CASES = {"evaluate": 70, "compare": 60, "train": 60, "export-baseline": 50, "tune-ukf": 60,
-         "tune-policy": 60, "compare-estimators": 70, "bench": 80}
+         "tune-policy": 60, "compare-estimators": 70, "bench": 80, "sweep": 60, "list": 10}
 
 NUMBERS = ["nan", "NaN", "inf", "-inf", "-0", "0", "1", "2", "3", "4", "-5", "0.5", "0.02",
            "1e308", "-1e308", "1e-308", "1e9", "100000000", "9" * 40, "-" + "9" * 25,
@@ -88,11 +88,11 @@ def _bench_parsers() -> dict[str, argparse.ArgumentParser]:
     for name in bench.BENCHMARKS:
         module = importlib.import_module(f"ntsmc_gym.apps.bench.{name}")
         out[name] = _capture_parser(module.main, [])
-    from ntsmc_gym.apps.bench import bbob, optim_tasks, optim_ukf
+    from ntsmc_gym.apps.bench import bbob_cli, optim_tasks, optim_ukf
 
     out["optim ukf"] = _capture_parser(optim_ukf.ukf_main, [])
     out["optim tasks"] = optim_tasks.build_parser()
-    out["optim bbob"] = bbob.build_parser()
+    out["optim bbob"] = bbob_cli.build_parser()
     return out
 
 
@@ -171,6 +171,14 @@ def _tiny(command: str, argv: list[str], out: Path) -> list[str]:
         return (([] if _has(argv, "--policies") else ["--policies", "pd"])
                 + ([] if _has(argv, "--scenarios") else ["--scenarios", "nominal"])
                 + env + ["--episodes", "1", "--workers", "1", "--out", str(out)])
+    if command == "list":
+        return []
+    if command == "sweep":
+        return (([] if _has(argv, "--knob") else ["--knob", "payload_mass"])
+                + ([] if _has(argv, "--values") else ["--values", "0,2"])
+                + ([] if _has(argv, "--policies") else ["--policies", "pd"])
+                + ([] if _has(argv, "--scenario") else ["--scenario", "nominal"])
+                + env + ["--episodes", "1", "--workers", "1", "--out", str(out)])
     if command == "train":
         algo = next((argv[i + 1] for i, a in enumerate(argv[:-1]) if a == "--algo"), "sac")
         tiny = {"ppo": ["n_steps=8", "batch_size=8", "n_epochs=1"],
@@ -192,10 +200,10 @@ def _tiny(command: str, argv: list[str], out: Path) -> list[str]:
                       "--no-progress", "--out", str(out) + ".json"]
     if command == "tune-policy":
         return (([] if _has(argv, "--policy") else ["--policy", "pd"]) + env
-                + ["--budget", "4", "--seeds", "0", "--workers", "1", "--no-progress",
+                + ["--budget", "4", "--episode-seeds", "0", "--workers", "1", "--no-progress",
                    "--out", str(out) + ".json"])
     if command == "compare-estimators":
-        tiny = ["--episode-seconds", "0.02", "--seeds", "0"]
+        tiny = ["--episode-seconds", "0.02", "--episode-seeds", "0"]
         if _has(argv, "--closed-loop"):
             tiny += ["--workers", "1"]
             if not _has(argv, "--policies"):

@@ -4,27 +4,31 @@ from __future__ import annotations
 
 import doctest
 import importlib
+from pathlib import Path
 
 import pytest
 
-MODULES = [
-    "ntsmc_gym.spec",
-    "ntsmc_gym.rollout",
-    "ntsmc_gym.atomic",
-    "ntsmc_gym.envs.scenarios",
-    "ntsmc_gym.wrappers.factory",
-    "ntsmc_gym.wrappers.finite_difference",
-    "ntsmc_gym.wrappers.ukf_observation",
-    "ntsmc_gym.wrappers.augmented",
-    "ntsmc_gym.wrappers.reward",
-    "ntsmc_gym.wrappers.tracking",
-    "ntsmc_gym.apps.jobs",
-    "ntsmc_gym.apps.outputs",
-    "ntsmc_gym.apps.evaluation.stats",
-    "ntsmc_gym.apps.evaluation.plots",
-    "ntsmc_gym.apps.training.paths",
-    "ntsmc_gym.apps.tuning.parameterization",
-]
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _modules_with_examples() -> list[str]:
+    """Every package module whose source holds a ``>>>`` example (found, not listed, so a new
+    example is never left untested)."""
+    out = []
+    for path in sorted((ROOT / "ntsmc_gym").rglob("*.py")):
+        if ">>> " in path.read_text(encoding="utf-8"):
+            parts = list(path.relative_to(ROOT).with_suffix("").parts)
+            if parts[-1] == "__init__":
+                parts.pop()
+            out.append(".".join(parts))
+    return out
+
+
+MODULES = _modules_with_examples()
+
+
+def test_examples_are_found():
+    assert "ntsmc_gym.spec" in MODULES and "ntsmc_gym.apps.registry" in MODULES
 
 
 @pytest.mark.parametrize("name", MODULES)

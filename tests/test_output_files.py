@@ -151,7 +151,7 @@ def test_tune_ukf_file_contents(tmp_path, monkeypatch):
     monkeypatch.setattr(T.UKFTuningCost, "__call__", recording)
     out = tmp_path / "tuned.json"
     assert main(["tune-ukf", "--budget", "4", "--episode-seconds", "0.2", "--episode-seeds", "0",
-                 "3", "--seed", "2", "--no-progress", "--out", str(out)]) == 0
+                 "3", "--optimizer-seed", "2", "--no-progress", "--out", str(out)]) == 0
     data = strict_json(out.read_text())
     q, r = np.array(data["Q_diag"]), np.array(data["R_diag"])
     assert q.shape == (12,) and r.shape == (6,)

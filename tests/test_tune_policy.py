@@ -172,7 +172,7 @@ def parse(argv: list[str]) -> argparse.Namespace:
 
 def test_tune_policy_command(tmp_path, capsys) -> None:
     out = tmp_path / "pd.json"
-    args = parse(["--policy", "pd", "--budget", "4", "--seeds", "1000", "--episode-seconds",
+    args = parse(["--policy", "pd", "--budget", "4", "--episode-seeds", "1000", "--episode-seconds",
                   "0.2", "--method", "css", "--out", str(out), "--no-progress"])
     assert cmd.run(args) == 0
     printed = capsys.readouterr().out
@@ -188,7 +188,7 @@ def test_tune_policy_command(tmp_path, capsys) -> None:
     (["--policy", "ctc", "--observer", "none"], "needs joint velocities"),
     (["--policy", "ctc", "--observer", "magic"], "unknown observer"),
     (["--policy", "ctc", "--scenario", "windy"], "unknown scenario"),
-    (["--policy", "ctc", "--seeds", "1,1"], "distinct"),
+    (["--policy", "ctc", "--episode-seeds", "1,1"], "distinct"),
 ])
 def test_tune_policy_command_rejects_bad_input_before_work(argv, message, tmp_path) -> None:
     out = tmp_path / "never.json"
@@ -197,7 +197,8 @@ def test_tune_policy_command_rejects_bad_input_before_work(argv, message, tmp_pa
     assert not out.exists()
 
 
-@pytest.mark.parametrize("argv", [["--seeds", "1,x"], ["--seeds", "-3"], ["--workers", "0"],
+@pytest.mark.parametrize("argv", [["--episode-seeds", "1,x"], ["--episode-seeds", "-3"],
+                                  ["--workers", "0"],
                                   ["--episode-seconds", "-1"], ["--method", "nelder-mead"],
                                   ["--budget", "3"]])
 def test_syntax_errors_exit_2(argv) -> None:
@@ -207,4 +208,5 @@ def test_syntax_errors_exit_2(argv) -> None:
 
 
 def test_seed_lists() -> None:
-    assert parse(["--policy", "ctc", "--seeds", "5-7", "9"]).seeds == [(5, 6, 7), (9,)]
+    args = parse(["--policy", "ctc", "--episode-seeds", "5-7", "9"])
+    assert args.episode_seeds == [(5, 6, 7), (9,)]

@@ -216,7 +216,8 @@ def test_parallel_tuning_identical_to_serial() -> None:
 def test_tune_ukf_command(tmp_path, capsys) -> None:
     out = tmp_path / "cli.json"
     args = parse(tune_cmd, ["--scenario", "noise", "--budget", "6", "--out", str(out), "--cost",
-                            "nis", "--method", "css", "--seed", "0", "--episode-seconds", "0.2",
+                            "nis", "--method", "css", "--optimizer-seed", "0",
+                            "--episode-seconds", "0.2",
                             "--episode-seeds", "5", "--no-progress"])
     assert tune_cmd.run(args) == 0
     data = load_tuned_covariances(out)
@@ -239,7 +240,7 @@ def test_tune_ukf_command_rejects_bad_input_before_work(argv, message, tmp_path)
 
 
 @pytest.mark.parametrize("argv", [["--episode-seconds", "0"], ["--workers", "0"],
-                                  ["--seed", "-1"], ["--episode-seeds", "1,x"],
+                                  ["--optimizer-seed", "-1"], ["--episode-seeds", "1,x"],
                                   ["--method", "nelder-mead"], ["--budget", "2"]])
 def test_tune_ukf_syntax_errors_exit_2(argv) -> None:
     with pytest.raises(SystemExit) as exc:
@@ -269,7 +270,7 @@ def tuned_file(tmp_path_factory):
 @pytest.mark.slow  # end-to-end command
 def test_compare_estimators_command(tuned_file, tmp_path, capsys) -> None:
     out = tmp_path / "table.json"
-    args = parse(compare_cmd, ["--tuned", str(tuned_file), "--seeds", "50",
+    args = parse(compare_cmd, ["--tuned", str(tuned_file), "--episode-seeds", "50",
                                "--episode-seconds", "0.3", "--also", f"copy={tuned_file}",
                                "--out", str(out)])
     assert compare_cmd.run(args) == 0
@@ -283,7 +284,7 @@ def test_compare_estimators_command(tuned_file, tmp_path, capsys) -> None:
     assert rows["MCSS-tuned"]["rmse_q"] < rows[T.NAIVE_ROW]["rmse_q"]
     assert rows[T.NAIVE_ROW]["cost_rmse"] == pytest.approx(1.0)
     md = tmp_path / "table.md"
-    assert compare_cmd.run(parse(compare_cmd, ["--tuned", str(tuned_file), "--seeds", "51",
+    assert compare_cmd.run(parse(compare_cmd, ["--tuned", str(tuned_file), "--episode-seeds", "51",
                                                "--episode-seconds", "0.1", "--out",
                                                str(md)])) == 0
     assert md.read_text().startswith("| estimator |")
@@ -292,7 +293,7 @@ def test_compare_estimators_command(tuned_file, tmp_path, capsys) -> None:
 @pytest.mark.parametrize("argv, message", [
     (["--also", "nameonly"], "NAME=PATH"),
     (["--also", "x=missing.json"], "not found"),
-    (["--seeds", "3", "3"], "distinct"),
+    (["--episode-seeds", "3", "3"], "distinct"),
 ])
 def test_compare_estimators_command_rejects_bad_input(argv, message, tuned_file,
                                                       tmp_path) -> None:
@@ -307,7 +308,7 @@ def test_compare_rejects_a_file_of_another_size(tmp_path) -> None:
     path = tmp_path / "small.json"
     save_tuned_covariances(path, np.ones(4) * 1e-8, np.ones(2) * 1e-6, scenario="noise",
                            cost=0.1, seeds=[0], robot="puma560")
-    args = parse(compare_cmd, ["--tuned", str(path), "--seeds", "1"])
+    args = parse(compare_cmd, ["--tuned", str(path), "--episode-seeds", "1"])
     with pytest.raises(UserError, match="Q_diag has 4 entries"):
         compare_cmd.run(args)
 

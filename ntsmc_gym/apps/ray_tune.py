@@ -6,12 +6,13 @@ returns ``None`` (Tune waits) once all are out; ``on_trial_complete`` records ea
 metric, and when the whole population is in, ``tell`` moves the charges and the next
 ``suggest`` starts the next generation. After ``budget`` evaluations ``suggest`` returns
 ``Searcher.FINISHED``. A trial that errors, or reports no (finite) metric, costs ``inf``
-(the worst). With ``mode="max"`` the metric is negated.
+(the worst). With ``mode="max"`` the metric is negated. Use (``objective`` your trainable,
+reporting ``loss``; ``tests/test_ray.py`` runs this)::
 
->>> from ray import tune                                             # doctest: +SKIP
->>> searcher = MCSSSearcher({"x": (-2.0, 2.0)}, metric="loss", mode="min", budget=40)
->>> tune.Tuner(objective, tune_config=tune.TuneConfig(
-...     search_alg=searcher, num_samples=40, reuse_actors=True)).fit()
+    from ray import tune
+    searcher = MCSSSearcher({"x": (-2.0, 2.0)}, metric="loss", mode="min", budget=40)
+    tune.Tuner(objective, tune_config=tune.TuneConfig(
+        search_alg=searcher, num_samples=40, reuse_actors=True)).fit()
 
 ``reuse_actors=True`` keeps one Tune actor per CPU for every trial: without it each trial
 starts a new actor (seconds each), which dominates for cheap objectives.

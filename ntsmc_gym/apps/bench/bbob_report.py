@@ -14,6 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ntsmc_gym.apps.outputs import OutputSet, atomic_write_json, atomic_write_text
+
 from .bbob import (
     FINAL_TARGET,
     GROUPS,
@@ -171,7 +173,6 @@ def write_outputs(out: str | Path, runs: Sequence[BBOBRun], config: dict,
                   result: dict) -> list[str]:
     """Write the output set ``out`` atomically: ``summary.md``, ``runs.csv``, ``ecdf.csv``,
     ``results.json``, ``ecdf_dNN.png``; returns the file names."""
-    from ntsmc_gym.apps.outputs import OutputSet, atomic_write_json, atomic_write_text
 
     names = []
     with OutputSet(out, command="bench optim --suite bbob") as staging:

@@ -25,8 +25,12 @@ import time
 
 import numpy as np
 
+import ntsmc_gym
 from ntsmc_gym.apps.commands._common import BATCH, RATE, REPEATS, TIMED_STEPS
 from ntsmc_gym.apps.errors import user_errors
+from ntsmc_gym.envs._pybullet import pb
+from ntsmc_gym.rollout import make_env
+from ntsmc_gym.spec import task_spec
 
 from .report import emit, summary
 
@@ -34,8 +38,6 @@ GOAL_RATIO = 0.6
 
 
 def _make(robot: str, scenario: str, physics_freq: int, steps: int):
-    from ntsmc_gym.rollout import make_env
-
     return make_env(robot, scenario, "none", physics_freq=physics_freq,
                     control_freq=physics_freq, episode_seconds=(steps + 1) / physics_freq)
 
@@ -43,7 +45,6 @@ def _make(robot: str, scenario: str, physics_freq: int, steps: int):
 def _raw_rate(urdf_path: str, joint_names: tuple[str, ...], armature: np.ndarray, dt: float,
               steps: int) -> float:
     """Physics steps per second of a bare PyBullet loop integrating ``(M + J_a) q̈ + h = τ``."""
-    from ntsmc_gym.envs._pybullet import pb
 
     client = pb.connect(pb.DIRECT)
     try:
@@ -79,7 +80,6 @@ def _raw_rate(urdf_path: str, joint_names: tuple[str, ...], armature: np.ndarray
 
 def _env_rate(robot: str, scenario: str, physics_freq: int, steps: int) -> float:
     """Steps per second of ``env.step`` alone (the reset is not timed)."""
-    from ntsmc_gym.spec import task_spec
 
     env = _make(robot, scenario, physics_freq, steps)
     try:
@@ -104,8 +104,6 @@ def _vector_rate(robot: str, scenario: str, physics_freq: int, steps: int, batch
     is not timed): ``steps`` arm-steps in all, ``steps / batch`` batched steps."""
     import gymnasium as gym
 
-    import ntsmc_gym
-    from ntsmc_gym.spec import task_spec
 
     calls = max(1, steps // batch)
     venv = gym.make_vec(ntsmc_gym.ENV_ID, num_envs=batch,
@@ -130,7 +128,6 @@ def _vector_rate(robot: str, scenario: str, physics_freq: int, steps: int, batch
 def _robot_files(robot: str, physics_freq: int) -> tuple[str, tuple[str, ...], np.ndarray]:
     """The task's URDF (spec), the names of its actuated joints and their rotor inertia (the
     env's public ``robot`` description), from one env built and closed."""
-    from ntsmc_gym.spec import task_spec
 
     env = _make(robot, "full", physics_freq, 1)
     try:

@@ -41,8 +41,15 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+import ntsmc_gym
 from ntsmc_gym.apps.commands._common import RATE, REPEATS, TIMED_STEPS
 from ntsmc_gym.apps.errors import user_errors
+from ntsmc_gym.apps.evaluation.episodes import DEFAULT_BATCH, EpisodeTask, EvalSettings, run_tasks
+from ntsmc_gym.envs._pybullet import pb
+from ntsmc_gym.policies import available_policies, make_policy
+from ntsmc_gym.rollout import make_env
+from ntsmc_gym.spec import task_spec
+from ntsmc_gym.wrappers import make_observer, make_vector_observer
 
 from .report import emit, summary
 
@@ -55,8 +62,6 @@ def _vector_stack(robot: str, scenario: str, observer: str, batch: int, steps: i
     """``(observed vector env, timed inner vector env, raw vector env)``."""
     from gymnasium.vector import VectorWrapper
 
-    import ntsmc_gym
-    from ntsmc_gym.wrappers import make_vector_observer
 
     venv = gym.make_vec(ntsmc_gym.ENV_ID, num_envs=batch, vectorization_mode="vector_entry_point",
                         robot=robot, scenario=scenario, control_freq=control_freq,
@@ -95,8 +100,6 @@ class _TimedSingle(gym.Wrapper):
 def _single_stack(robot: str, scenario: str, observer: str, steps: int, control_freq: int
                   ) -> tuple[Any, Any, Any]:
     """B = 1: the single env and observer (what a one-episode batch runs on)."""
-    import ntsmc_gym
-    from ntsmc_gym.wrappers import make_observer
 
     base = gym.make(ntsmc_gym.ENV_ID, robot=robot, scenario=scenario,
                     control_freq=control_freq, episode_seconds=(steps + 1) / control_freq)
@@ -107,7 +110,6 @@ def _single_stack(robot: str, scenario: str, observer: str, steps: int, control_
 def _loop(robot: str, scenario: str, observer: str, policy: str, batch: int, steps: int,
           control_freq: int) -> dict[str, float]:
     """Seconds per episode-step: total, env, observer, predict (B = 1: the single env)."""
-    from ntsmc_gym.policies import make_policy
 
     if batch == 1:
         env, timed, raw = _single_stack(robot, scenario, observer, steps, control_freq)
@@ -139,8 +141,6 @@ def _loop(robot: str, scenario: str, observer: str, policy: str, batch: int, ste
 
 def _task(robot: str, control_freq: int) -> dict[str, Any]:
     """URDF, joint names, rates, limits and the nominal model, from one env made and closed."""
-    from ntsmc_gym.rollout import make_env
-    from ntsmc_gym.spec import task_spec
 
     env = make_env(robot, "nominal", "none", control_freq=control_freq)
     try:
@@ -158,7 +158,6 @@ def _task(robot: str, control_freq: int) -> dict[str, Any]:
 
 def _raw_pybullet(task: dict[str, Any], steps: int) -> float:
     """Seconds per control step of bare PyBullet torque control (substeps per step)."""
-    from ntsmc_gym.envs._pybullet import pb
 
     client = pb.connect(pb.DIRECT)
     try:
@@ -217,12 +216,6 @@ def _us(x: float) -> float:
 
 def _compare_path(policy: str, seconds: float, batch: int) -> float:
     """Episode-steps per second of ``run_tasks`` (one worker) at ``batch``."""
-    from ntsmc_gym.apps.evaluation.episodes import (
-        DEFAULT_BATCH,
-        EpisodeTask,
-        EvalSettings,
-        run_tasks,
-    )
 
     settings = EvalSettings(episode_seconds=seconds, gains="default")
     tasks = [EpisodeTask(policy, "full", s, settings) for s in range(DEFAULT_BATCH)]
@@ -243,8 +236,6 @@ def _batches(text: str) -> list[int]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from ntsmc_gym.apps.evaluation.episodes import DEFAULT_BATCH
-
     ap = argparse.ArgumentParser(prog="ntsmc-gym bench loop", description=__doc__.split("\n")[0])
     ap.add_argument("--robot", default="puma560", help="puma560 (default), ur5 or a URDF")
     ap.add_argument("--scenario", default="full", help="scenario of the closed loop (full)")
@@ -269,7 +260,6 @@ def main(argv: list[str] | None = None) -> int:
     task = user_errors(_task, args.robot, args.control_freq)
     user_errors(lambda: _vector_stack(args.robot, args.scenario, "adaptive", 1, 1,
                                       args.control_freq)[2].close())  # bad scenario
-    from ntsmc_gym.policies import available_policies
 
     if args.policy not in available_policies():
         ap.error(f"--policy {args.policy!r}: expected one of {available_policies()}")

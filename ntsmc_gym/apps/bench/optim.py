@@ -45,6 +45,9 @@ from ntsmc_gym.apps.outputs import atomic_write_text, check_output_path
 from ntsmc_gym.optim import minimize
 from ntsmc_gym.optim.functions import TEST_FUNCTIONS
 
+from . import bbob_cli
+from .optim_tasks import tasks_main
+from .optim_ukf import ukf_main
 from .report import emit, fmt, summary
 
 METHOD_LABELS = {
@@ -225,16 +228,10 @@ def main(argv: list[str] | None = None) -> int:
     pre.add_argument("--suite", choices=SUITES, default="classic")
     known, _ = pre.parse_known_args(argv)
     if known.suite == "bbob":
-        from . import bbob
-
-        return bbob.main(argv)
+        return bbob_cli.main(argv)
     if known.suite == "ukf":
-        from .optim_ukf import ukf_main
-
         return ukf_main(argv)
     if known.suite == "tasks":
-        from .optim_tasks import tasks_main
-
         return tasks_main(argv)
     return classic_main(argv)
 

@@ -17,15 +17,19 @@ inter-quartile range of the tuned cost (training seeds) and of the held-out cost
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
 from ntsmc_gym.apps.commands._common import EPISODE_SECONDS, SEED, WORKERS, Ranged, UniqueList
 from ntsmc_gym.apps.outputs import atomic_write_json, atomic_write_text, check_output_path
+from ntsmc_gym.apps.tuning.checks import check_seeds, parse_seeds
+from ntsmc_gym.apps.tuning.search import default_agents, population_search
 
 from .report import emit
 
@@ -99,7 +103,6 @@ def run_tasks(setups: Sequence[TaskSetup], budgets: Sequence[int], seeds: Sequen
     ``seeds[k]`` optimizer seeds ``first_seed .. first_seed + seeds[k] - 1`` are run at
     ``budgets[k]``.
     """
-    from ntsmc_gym.apps.tuning.search import default_agents, population_search
 
     runs: list[dict] = []
     for task in setups:
@@ -187,7 +190,6 @@ def closing_lines(runs: Sequence[dict]) -> str:
 
 def _seed_list(text: str) -> list[int]:
     """``"1000-1001"``, ``"5"`` or ``"1,2"`` -> seeds (``ValueError`` naming a bad one)."""
-    from ntsmc_gym.apps.tuning.checks import check_seeds, parse_seeds
 
     return list(check_seeds(parse_seeds(text)))
 
@@ -236,8 +238,6 @@ def build_parser() -> argparse.ArgumentParser:
 
 def tasks_main(argv: list[str] | None = None) -> int:
     """Entry point of ``ntsmc-gym bench optim --suite tasks``."""
-    import json
-    from pathlib import Path
 
     parser = build_parser()
     args = parser.parse_args(argv)

@@ -17,8 +17,10 @@ import numpy as np
 
 from ntsmc_gym.apps.commands._common import BUDGET, EPISODE_SECONDS, SEED, Ranged, UniqueList
 from ntsmc_gym.apps.outputs import atomic_write_text, check_output_path
+from ntsmc_gym.apps.tuning import CovarianceParameterization, UKFTuningCost, record_episodes
 
-from .optim import SUITES
+from .bbob_methods import METHOD_LABELS as LABELS
+from .bbob_methods import BudgetedObjective, cma_available, run_method
 from .report import emit, fmt, summary
 
 UKF_METHODS = ("mcss", "css", "cmaes", "de_n")
@@ -32,13 +34,7 @@ def run_ukf_task(budget: int, optimizer_seeds: list[int], episode_seeds: list[in
     Returns ``{"dim", "names", "runs": {method: [{"seed", "best", "nfev", "trace",
     "seconds"}, ...]}}``; the evaluations of a population are made one by one, in order.
     """
-    from ntsmc_gym.apps.tuning import (
-        CovarianceParameterization,
-        UKFTuningCost,
-        record_episodes,
-    )
 
-    from .bbob_methods import BudgetedObjective, run_method
 
     episodes = record_episodes(episode_seeds, "puma560", "noise", episode_seconds)
     param = CovarianceParameterization.for_spec(episodes[0].spec, "arm")
@@ -71,7 +67,6 @@ def ukf_table(res: dict, budget: int, within: float = 1e-3) -> str:
     """Markdown table: per method the best cost of each seed, median, worst, the median at
     half the budget, and the evaluations to come within ``within`` (relative) of the best
     cost any run found."""
-    from .bbob_methods import METHOD_LABELS as LABELS
 
     runs = res["runs"]
     best_any = min(r["best"] for rs in runs.values() for r in rs)
@@ -107,14 +102,12 @@ AGENTS = Ranged(int, 4, 1000)
 
 def ukf_main(argv: list[str] | None = None) -> int:
     """``--suite ukf``: the optimizers on the real 6-D UKF tuning cost."""
-    from .bbob_methods import METHOD_LABELS as LABELS
-    from .bbob_methods import cma_available
 
     parser = argparse.ArgumentParser(
         prog="ntsmc-gym bench optim --suite ukf",
         description="MCSS, CSS, CMA-ES and DE on the 6-D UKF tuning cost (ntsmc-gym "
                     "tune-ukf's cost on recorded puma560 'noise' episodes) at equal budgets.")
-    parser.add_argument("--suite", choices=SUITES, default="ukf", help=argparse.SUPPRESS)
+    parser.add_argument("--suite", choices=["ukf"], default="ukf", help=argparse.SUPPRESS)
     parser.add_argument("--budget", type=BUDGET, default=400,
                         help=f"evaluations per run, {BUDGET.text} (400)")
     parser.add_argument("--seeds", type=SEED_COUNT, default=3,

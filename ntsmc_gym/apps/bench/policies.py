@@ -28,6 +28,10 @@ import numpy as np
 
 from ntsmc_gym.apps.commands._common import EPISODE_SECONDS, REPEATS, SEED, TIMED_STEPS, UniqueList
 from ntsmc_gym.apps.errors import user_errors
+from ntsmc_gym.apps.evaluation import episode_metrics
+from ntsmc_gym.policies import available_policies, make_policy
+from ntsmc_gym.rollout import make_env, rollout
+from ntsmc_gym.spec import task_spec
 
 from .report import emit, summary
 
@@ -35,8 +39,6 @@ HEADLINE = "nn-ntsmc"
 
 
 def _env(robot: str, seconds: float | None) -> Any:
-    from ntsmc_gym.rollout import make_env
-
     kw = {} if seconds is None else {"episode_seconds": seconds}
     return make_env(robot, "full", "adaptive", **kw)
 
@@ -44,9 +46,6 @@ def _env(robot: str, seconds: float | None) -> Any:
 def _observations(robot: str, steps: int) -> tuple[np.ndarray, float, float]:
     """``steps`` observations of a computed-torque episode, the control period (s) and the
     mean env step time (s)."""
-    from ntsmc_gym.policies import make_policy
-    from ntsmc_gym.rollout import rollout
-    from ntsmc_gym.spec import task_spec
 
     probe = _env(robot, None)
     dt = float(task_spec(probe).control_dt)
@@ -73,8 +72,6 @@ def _best(fn: Callable[[], None], repeats: int, calls: int) -> float:
 
 def timing(robot: str, steps: int, repeats: int) -> dict[str, Any]:
     """Per-policy ``predict`` time (s-based figures in µs) and the RNEA baseline."""
-    from ntsmc_gym.policies import available_policies, make_policy
-    from ntsmc_gym.spec import task_spec
 
     obs, dt, t_env_step = _observations(robot, steps)
     env = _env(robot, 1.0)
@@ -117,9 +114,6 @@ def tracking_table(robot: str = "puma560", seeds: Sequence[int] = (0, 1, 2),
                    seconds: float = 4.0, policies: Sequence[str] | None = None) -> dict:
     """RMSE (mrad), max |e| (mrad) and chattering (N·m/s) per policy on ``full`` through the
     adaptive UKF: ``{policy: {metric: [mean, std], "terminated_episodes": k}}``."""
-    from ntsmc_gym.apps.evaluation import episode_metrics
-    from ntsmc_gym.policies import available_policies, make_policy
-    from ntsmc_gym.rollout import rollout
 
     names = list(policies) if policies else available_policies()
     table = {}

@@ -34,16 +34,16 @@ import numpy as np
 
 from ntsmc_gym.apps.commands._common import RATE, REPEATS, TIMED_STEPS, Ranged
 from ntsmc_gym.apps.errors import UserError, user_errors
+from ntsmc_gym.filters import MerweScaledSigmaPoints, UnscentedKalmanFilter
+from ntsmc_gym.rollout import make_env
+from ntsmc_gym.spec import task_spec
+from ntsmc_gym.wrappers.ukf_observation import arm_covariances
 
 from .report import emit, summary
 
 
 def _problem(robot: str, steps: int, seed: int, physics_freq: int, control_freq: int,
              augmented: bool = False) -> dict[str, Any]:
-    from ntsmc_gym.rollout import make_env
-    from ntsmc_gym.spec import task_spec
-    from ntsmc_gym.wrappers.ukf_observation import arm_covariances
-
     env = make_env(robot, "nominal", "none", physics_freq=physics_freq,
                    control_freq=control_freq)
     try:
@@ -113,8 +113,6 @@ def _one(model: Any, dt: float, n: int, x: np.ndarray, tau: np.ndarray) -> np.nd
 
 
 def _time_ours(p: dict[str, Any], alpha: float, linear: bool) -> tuple[float, np.ndarray]:
-    from ntsmc_gym.filters import MerweScaledSigmaPoints, UnscentedKalmanFilter
-
     model, dt, n = p["model"], p["dt"], p["n"]
     L = p["x0"].size
     fx = _batched_fx(model, dt, n, L)
@@ -220,7 +218,7 @@ def main(argv: list[str] | None = None) -> int:
         from filterpy.kalman import UnscentedKalmanFilter  # noqa: F401
     except ImportError:
         raise UserError("bench ukf needs filterpy==2.0.0 as the baseline: pip install "
-                        "'filterpy==2.0.0' (or the package's [test] extra)") from None
+                        "'filterpy==2.0.0' (or the package's [bench] extra)") from None
     rates = (args.physics_freq, args.control_freq)
     prob = user_errors(_problem, args.robot, args.steps, 0, *rates)
     n = prob["n"]

@@ -9,10 +9,12 @@ and ``run(args) -> int``. ``run`` validates every input *before* any work and ra
 COMMANDS: dict[str, str] = {
     "evaluate": "evaluate",
     "compare": "compare",
+    "sweep": "sweep",
     "train": "train",
     "export-baseline": "export_baseline",
     "tune-ukf": "tune_ukf",
     "tune-policy": "tune_policy",
     "compare-estimators": "compare_estimators",
     "bench": "bench",
+    "list": "list_names",
 }

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import os
 import shlex
@@ -17,11 +18,15 @@ from ntsmc_gym.apps.limits import (
     max_n_envs,
     max_workers,
 )
+from ntsmc_gym.apps.registry import AGENTS, CONTROLLERS, OBSERVERS, ROBOTS, SCENARIOS
 
 __all__ = ["ACTION_REPEAT", "BATCH", "BUDGET", "DELTA", "EPISODES", "EPISODE_SECONDS", "MAX_SEEDS",
            "N_ENVS", "RATE", "REPEATS", "SEED", "STEP_COUNT", "TIMED_STEPS", "TIMESTEPS",
            "WORKERS", "Ranged", "UniqueList",
-           "add_backend_arguments", "add_batch_argument", "add_env_arguments",
+           "OWN_FLAGS", "add_agent_arguments", "add_backend_arguments", "add_batch_argument",
+           "add_env_arguments", "add_progress_argument",
+           "add_env_option_argument", "env_option", "env_options", "observer_help",
+           "policy_help", "robot_help", "scenario_help",
            "add_gains_argument",
            "backend_options", "command_line", "csv_list",
            "nonnegative_int", "positive_float", "positive_int", "resolve_workers"]
@@ -178,7 +183,7 @@ def add_gains_argument(p: argparse.ArgumentParser) -> None:
 
 def add_env_arguments(p: argparse.ArgumentParser) -> None:
     """``--robot --episode-seconds --seed --workers --delta`` (evaluate, compare)."""
-    p.add_argument("--robot", default="puma560", help="puma560 (default), ur5 or a URDF path")
+    p.add_argument("--robot", default="puma560", help=robot_help())
     p.add_argument("--episode-seconds", type=EPISODE_SECONDS, default=None,
                    help=f"episode length, {EPISODE_SECONDS.text} (default: the scenario's, "
                         "4 s)")
@@ -190,6 +195,22 @@ def add_env_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--delta", type=DELTA, default=None,
                    help=f"settling band, {DELTA.text} (0.01)")
     add_batch_argument(p)
+    add_progress_argument(p)
+
+
+def add_progress_argument(p: argparse.ArgumentParser) -> None:
+    """``--no-progress`` (every command with a progress bar)."""
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def add_agent_arguments(p: argparse.ArgumentParser) -> None:
+    """``--trust-checkpoint --allow-agent-mismatch`` (commands that run RL agents)."""
+    p.add_argument("--trust-checkpoint", action="store_true",
+                   help="allow loading checkpoint formats that can run code (SB3 pickles, "
+                        "VecNormalize .pkl); only for files you trust (README)")
+    p.add_argument("--allow-agent-mismatch", action="store_true",
+                   help="run an RL agent trained on another robot or with another observer "
+                        "than this run's (refused otherwise); the report warns")
 
 
 def add_batch_argument(p: argparse.ArgumentParser) -> None:
@@ -239,3 +260,108 @@ def resolve_workers(workers: int | None, backend: str, default: int = 1) -> int:
 def command_line(argv: Sequence[str]) -> str:
     """The command as a user would type it (recorded in reports)."""
     return "ntsmc-gym " + " ".join(shlex.quote(a) for a in argv)
+
+
+# ------------------------------------------------------------------ --env KNOB=VALUE
+#: knobs with a flag of their own (``--env`` refuses them and names the flag)
+OWN_FLAGS = {"robot": "--robot", "scenario": "--scenario(s)",
+             "episode_seconds": "--episode-seconds"}
+
+
+def env_option(text: str) -> tuple[str, Any]:
+    """``KNOB=VALUE`` (``--env``) -> ``(KNOB, value)``. KNOB is a keyword of
+    :data:`ntsmc_gym.envs.scenarios.FLAT_KNOBS`; VALUE is JSON (``0.05``, ``true``,
+    ``[0.001, 0.003]``), else a comma-separated pair of numbers (a range, ``0.001,0.003``),
+    else a plain string. The value itself is checked by :func:`env_options`."""
+    from ntsmc_gym.envs.scenarios import FLAT_KNOBS
+
+    name, sep, value = text.partition("=")
+    name = name.strip()
+    if not sep or not name:
+        raise argparse.ArgumentTypeError(f"expected KNOB=VALUE, got {text!r}")
+    if name in OWN_FLAGS:
+        raise argparse.ArgumentTypeError(f"{name!r} has its own flag: use {OWN_FLAGS[name]}")
+    if name not in FLAT_KNOBS:
+        near = [k for k in FLAT_KNOBS if name.split("_")[0] in k][:6]
+        raise argparse.ArgumentTypeError(
+            f"unknown environment knob {name!r}" + (f" (did you mean {near}?)" if near else "")
+            + "; the knobs are listed in the README (`ntsmc_gym.envs.FLAT_KNOBS`)")
+    try:
+        parsed: Any = json.loads(value)
+    except json.JSONDecodeError:
+        parts = [p.strip() for p in value.split(",")]
+        try:
+            parsed = tuple(float(p) for p in parts) if len(parts) > 1 else value
+        except ValueError:
+            parsed = value
+    if isinstance(parsed, list):
+        parsed = tuple(parsed)
+    return name, parsed
+
+
+def add_env_option_argument(p: argparse.ArgumentParser) -> None:
+    """``--env KNOB=VALUE`` (repeatable): any environment knob."""
+    p.add_argument("--env", type=env_option, action="append", default=[], metavar="KNOB=VALUE",
+                   help="set an environment knob for every episode (repeatable), e.g. --env "
+                        "dist_step=0.05 --env payload_mass=2; any keyword of "
+                        "ntsmc_gym.envs.FLAT_KNOBS (the README lists them), checked like "
+                        "gym.make's keywords and recorded in the results")
+
+
+def env_options(pairs: Sequence[tuple[str, Any]], scenarios: Sequence[str],
+                reserved: Sequence[str] = ()) -> tuple[tuple[str, Any], ...]:
+    """The ``--env`` pairs, checked against every scenario they will run in (before any
+    work): :class:`~ntsmc_gym.apps.errors.UserError` naming the knob and value for a bad
+    value, a knob given twice, or one in ``reserved`` (set by another option of this
+    command)."""
+    from ntsmc_gym.apps.errors import UserError
+    from ntsmc_gym.envs.scenarios import ArmTrackingConfig
+
+    seen: dict[str, Any] = {}
+    for name, value in pairs:
+        if name in seen:
+            raise UserError(f"--env {name} given twice ({seen[name]!r} and {value!r})")
+        if name in reserved:
+            raise UserError(f"--env {name}: this command sets {name!r} from its own option")
+        seen[name] = value
+    for name, value in seen.items():
+        for sc in scenarios:
+            try:
+                ArmTrackingConfig.from_scenario(sc, **{name: value})
+            except (ValueError, TypeError) as exc:
+                raise UserError(f"--env {name}={json.dumps(value, default=str)}: {exc}"
+                                ) from None
+    for sc in scenarios if seen else ():  # together (a knob may constrain another)
+        try:
+            ArmTrackingConfig.from_scenario(sc, **seen)
+        except (ValueError, TypeError) as exc:
+            raise UserError(f"--env options on scenario {sc!r}: {exc}") from None
+    return tuple(seen.items())
+
+
+# ------------------------------------------------------------------ help from the registry
+def _names(table: Any, default: str | None = None) -> str:
+    return ", ".join(f"{n} (default)" if n == default else n for n in table)
+
+
+def policy_help(default: str | None = None) -> str:
+    """Help text naming every registered policy (``ntsmc-gym list`` says what each is)."""
+    return (f"a controller ({_names(CONTROLLERS, default)}), a shipped agent "
+            f"({_names(AGENTS, default)}) or an SB3 checkpoint path; `ntsmc-gym list` "
+            "describes each")
+
+
+def observer_help(default: str | None = "adaptive") -> str:
+    """Help text naming every registered observer."""
+    return (f"state observer: {_names(OBSERVERS, default)}, or a tuned-covariance .json "
+            "(tune-ukf)")
+
+
+def scenario_help(default: str | None = None) -> str:
+    """Help text naming every registered scenario."""
+    return f"scenario: {_names(SCENARIOS, default)}"
+
+
+def robot_help(default: str | None = "puma560") -> str:
+    """Help text naming the built-in robots."""
+    return f"robot: {_names(ROBOTS, default)}, or a URDF path"

@@ -6,45 +6,51 @@ import argparse
 import os
 
 from ntsmc_gym.apps.errors import user_errors
+from ntsmc_gym.apps.registry import AGENTS, CONTROLLERS, SCENARIOS
 
 from ._common import (
     EPISODES,
+    add_agent_arguments,
     add_backend_arguments,
     add_env_arguments,
+    add_env_option_argument,
     add_gains_argument,
     backend_options,
     command_line,
     csv_list,
+    env_options,
+    observer_help,
+    policy_help,
     resolve_workers,
 )
 
 NAME = "compare"
 HELP = "every policy on every scenario with the same seeds (Markdown report, plots)"
 
-DEFAULT_POLICIES = "zero,pd,pid,ctc,smc,sta,ntsmc,ntsmc-sat,nn-off,nn-ntsmc,ppo,sac,td3"
-DEFAULT_SCENARIOS = "nominal,noise,disturbance,mismatch,full,reaching"
+#: every controller and the pure RL agents (the residual agents on request)
+DEFAULT_POLICIES = ",".join([*CONTROLLERS, *(a.name for a in AGENTS.entries() if not a.base)])
+DEFAULT_SCENARIOS = ",".join(SCENARIOS)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--policies", type=csv_list, default=csv_list(DEFAULT_POLICIES),
-                   help=f"comma-separated ({DEFAULT_POLICIES}); also ppo-residual, "
-                        "sac-residual, td3-residual or SB3 .zip paths")
+                   help=f"comma-separated (default {DEFAULT_POLICIES}); each "
+                        + policy_help())
     p.add_argument("--scenarios", type=csv_list, default=csv_list(DEFAULT_SCENARIOS),
-                   help=f"comma-separated ({DEFAULT_SCENARIOS})")
+                   help=f"comma-separated, from {', '.join(SCENARIOS)} (default: all)")
     p.add_argument("--episodes", type=EPISODES, default=None,
                    help=f"episodes per policy and scenario, {EPISODES.text} (5; 2 with "
                         "--quick)")
     p.add_argument("--observer", default="adaptive",
-                   help="the one state observer of every policy (adaptive)")
+                   help="the one observer of every policy; " + observer_help())
     p.add_argument("--quick", action="store_true",
                    help="2 episodes of 2 s per cell unless given: a few minutes")
     p.add_argument("--out", default="results/compare",
                    help="output directory (results/compare), replaced whole")
     add_gains_argument(p)
-    p.add_argument("--trust-checkpoint", action="store_true",
-                   help="allow loading checkpoint formats that can run code (SB3 pickles, "
-                        "VecNormalize .pkl); only for files you trust (README)")
+    add_agent_arguments(p)
     add_env_arguments(p)
+    add_env_option_argument(p)
     add_backend_arguments(p)
 
 
@@ -65,10 +71,13 @@ def run(args: argparse.Namespace) -> int:
                               min(2, os.cpu_count() or 1) if args.quick else 1)
     settings = user_errors(EvalSettings, robot=args.robot, observer=args.observer,
                            episode_seconds=seconds, gains=args.gains,
+                           env_options=env_options(args.env, args.scenarios),
                            **({"delta": args.delta} if args.delta else {}))
     output = user_errors(OutputSet, args.out, command="compare")  # checks the path
-    user_errors(check_inputs, args.policies, args.scenarios, args.seed, settings)
+    resolved = user_errors(check_inputs, args.policies, args.scenarios, args.seed, settings,
+                           episodes=episodes, allow_mismatch=args.allow_agent_mismatch)
     compare_command(policies=args.policies, scenarios=args.scenarios, episodes=episodes,
                     seed=args.seed, out=output, settings=settings, workers=workers,
-                    command=command_line(args.argv), check=False, batch=args.batch, **opts)
+                    command=command_line(args.argv), resolved=resolved, batch=args.batch,
+                    progress=not args.no_progress, **opts)
     return 0

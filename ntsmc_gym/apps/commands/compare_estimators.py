@@ -1,7 +1,8 @@
 """``ntsmc-gym compare-estimators``: a tuned UKF next to the adaptive, oracle, default and
 mis-scaled filters on held-out episodes; prints a Markdown table.
 
-``ntsmc-gym compare-estimators --tuned ntsmc_gym/tuned/puma560_noise.json --seeds 100-109
+``ntsmc-gym compare-estimators --tuned ntsmc_gym/tuned/puma560_noise.json
+--episode-seeds 100-109
 --episode-seconds 4 --also "NIS-tuned=nis.json" --out table.md``. Rows:
 :func:`ntsmc_gym.apps.tuning.compare_estimators`.
 
@@ -9,7 +10,7 @@ mis-scaled filters on held-out episodes; prints a Markdown table.
 ``--policies`` on every one of ``--scenarios`` (the shipped tuned files of each scenario;
 :mod:`ntsmc_gym.apps.evaluation.estimator_study`), e.g. ``ntsmc-gym compare-estimators
 --closed-loop --scenarios nominal,noise,disturbance,mismatch,full --policies ctc,nn-ntsmc
---seeds 100-104 --workers 2 --out study.json``.
+--episode-seeds 100-104 --workers 2 --out study.json``.
 """
 
 from __future__ import annotations
@@ -20,7 +21,19 @@ from pathlib import Path
 from ntsmc_gym.apps.errors import UserError, user_errors
 from ntsmc_gym.apps.limits import DEFAULT_BATCH
 
-from ._common import BATCH, EPISODE_SECONDS, MAX_SEEDS, SEED, WORKERS, Ranged, csv_list
+from ._common import (
+    BATCH,
+    EPISODE_SECONDS,
+    MAX_SEEDS,
+    SEED,
+    WORKERS,
+    Ranged,
+    add_env_option_argument,
+    add_progress_argument,
+    csv_list,
+    env_options,
+    robot_help,
+)
 from .tune_ukf import SeedGroups, distinct_seeds, seed_list
 
 NAME = "compare-estimators"
@@ -38,11 +51,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--tuned", default=None,
                         help="tuned-covariance JSON (default: the committed "
                              "ntsmc_gym/tuned/<robot>_<scenario>.json)")
-    parser.add_argument("--seeds", type=seed_list, nargs="+", default=[tuple(range(100, 110))],
+    parser.add_argument("--episode-seeds", type=seed_list, nargs="+",
+                        default=[tuple(range(100, 110))],
                         metavar="SEEDS", action=SeedGroups,
                         help="held-out episode seeds: 100 101, 100,101 or 100-109 (100-109); "
                              f"each from {SEED.text}, at most {MAX_SEEDS}, distinct")
-    parser.add_argument("--robot", default="puma560", help="puma560 (default), ur5 or a URDF")
+    parser.add_argument("--robot", default="puma560", help=robot_help())
     parser.add_argument("--scenario", default=None,
                         help=f"environment scenario ({DEFAULT_SCENARIO})")
     parser.add_argument("--episode-seconds", type=EPISODE_SECONDS, default=4.0,
@@ -69,6 +83,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--batch", type=BATCH, default=None,
                         help=f"closed loop: episodes in lockstep per process, {BATCH.text} "
                              f"({DEFAULT_BATCH}); results do not depend on it")
+    add_env_option_argument(parser)
+    add_progress_argument(parser)
 
 
 def parse_also(items: list[str]) -> dict[str, str]:
@@ -84,9 +100,17 @@ def parse_also(items: list[str]) -> dict[str, str]:
     return out
 
 
+def _software_line(prov: dict) -> str:
+    """The Markdown file's closing line: what produced it (:mod:`ntsmc_gym.apps.provenance`)."""
+    from ntsmc_gym.apps.provenance import provenance_text
+
+    return f"\nSoftware: {provenance_text(prov)}.\n"
+
+
 def run(args: argparse.Namespace) -> int:
     """Validate every option, record and replay, print (and write) the table; 0 on success."""
     from ntsmc_gym.apps.outputs import atomic_write_json, atomic_write_text, check_output_path
+    from ntsmc_gym.apps.provenance import provenance
     from ntsmc_gym.apps.tuning import tuned_path
     from ntsmc_gym.apps.tuning.estimators import (
         check_comparison,
@@ -107,20 +131,25 @@ def run(args: argparse.Namespace) -> int:
     others = parse_also(args.also)
     if args.out is not None:
         user_errors(check_output_path, args.out, kind="file")
-    seeds = user_errors(check_comparison, tuned, others, distinct_seeds(args.seeds, "--seeds"),
+    seeds = user_errors(check_comparison, tuned, others,
+                        distinct_seeds(args.episode_seeds, "--episode-seeds"),
                         args.robot, args.scenario, args.episode_seconds, off)
+    env = env_options(args.env, [args.scenario])
+    prov = provenance()
     results = compare_estimators(tuned, seeds, args.robot, args.scenario, args.episode_seconds,
-                                 off, others)
+                                 off, others, **dict(env))
     table = comparison_table(results)
     print(table, end="")
     if args.out is not None:
         if Path(args.out).suffix.lower() == ".json":
-            atomic_write_json(args.out, {"tuned": tuned, "seeds": list(seeds),
+            atomic_write_json(args.out, {"provenance": prov,
+                                         "tuned": tuned, "seeds": list(seeds),
                                          "robot": args.robot, "scenario": args.scenario,
                                          "episode_seconds": args.episode_seconds,
+                                         "env_options": dict(env),
                                          "off_factor": off, "rows": results})
         else:
-            atomic_write_text(args.out, table)
+            atomic_write_text(args.out, table + _software_line(prov))
         print(f"wrote {args.out}")
     return 0
 
@@ -134,6 +163,7 @@ def run_closed_loop(args: argparse.Namespace) -> int:
     )
     from ntsmc_gym.apps.evaluation.runs import check_inputs, progress_bar
     from ntsmc_gym.apps.outputs import atomic_write_json, atomic_write_text, check_output_path
+    from ntsmc_gym.apps.provenance import provenance
 
     if args.tuned is not None or args.also:
         raise UserError("--closed-loop uses the shipped tuned files of each scenario; "
@@ -147,24 +177,30 @@ def run_closed_loop(args: argparse.Namespace) -> int:
     scenarios = args.scenarios or [args.scenario or DEFAULT_SCENARIO]
     policies = args.policies or csv_list(DEFAULT_POLICIES)
     workers = 1 if args.workers is None else args.workers
-    seeds = distinct_seeds(args.seeds, "--seeds")
+    seeds = distinct_seeds(args.episode_seeds, "--episode-seeds")
     if args.out is not None:
         user_errors(check_output_path, args.out, kind="file")
+    env = env_options(args.env, scenarios)
     settings = user_errors(EvalSettings, robot=args.robot, episode_seconds=args.episode_seconds,
-                           gains="default")
+                           gains="default", env_options=env)
     user_errors(check_inputs, policies, scenarios, min(seeds), settings)
+    prov = provenance()
     study = estimator_study(scenarios, policies, seeds, args.robot, args.episode_seconds,
-                            workers, progress=progress_bar("compare-estimators"),
-                            batch=DEFAULT_BATCH if args.batch is None else args.batch)
+                            workers, progress=None if args.no_progress
+                            else progress_bar("compare-estimators"),
+                            batch=DEFAULT_BATCH if args.batch is None else args.batch,
+                            env_options=env)
     table = estimator_study_markdown(study)
     print(table, end="")
     if args.out is not None:
         if Path(args.out).suffix.lower() == ".json":
-            atomic_write_json(args.out, {"scenarios": scenarios, "policies": policies,
+            atomic_write_json(args.out, {"provenance": prov,
+                                         "scenarios": scenarios, "policies": policies,
                                          "seeds": list(seeds), "robot": args.robot,
                                          "episode_seconds": args.episode_seconds,
+                                         "env_options": dict(env),
                                          "gains": "default", **study})
         else:
-            atomic_write_text(args.out, table)
+            atomic_write_text(args.out, table + _software_line(prov))
         print(f"wrote {args.out}")
     return 0

@@ -18,7 +18,13 @@ from ._common import (
     TIMESTEPS,
     Ranged,
     add_backend_arguments,
+    add_env_option_argument,
+    add_progress_argument,
     backend_options,
+    env_options,
+    observer_help,
+    robot_help,
+    scenario_help,
 )
 from .tune_ukf import seed_list
 
@@ -54,11 +60,9 @@ def hyperparam(text: str) -> tuple[str, object]:
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--algo", required=True, choices=("ppo", "sac", "td3"))
-    p.add_argument("--scenario", default="full",
-                   help="nominal, noise, disturbance, mismatch, full (default)")
-    p.add_argument("--observer", default="adaptive",
-                   help="none, fd, fixed, adaptive (default), oracle or a tuned .json")
-    p.add_argument("--robot", default="puma560", help="puma560 (default), ur5 or a URDF path")
+    p.add_argument("--scenario", default="full", help=scenario_help("full"))
+    p.add_argument("--observer", default="adaptive", help=observer_help())
+    p.add_argument("--robot", default="puma560", help=robot_help())
     p.add_argument("--timesteps", type=TIMESTEPS, required=True,
                    help=f"total agent steps, {TIMESTEPS.text}, each --action-repeat control "
                         "steps (with --resume: the total to reach)")
@@ -70,7 +74,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help=f"training environments, stepped in lockstep as rows of one vector "
                         f"env in this process when > 1, {N_ENVS.text} ({N_ENVS.why})")
     p.add_argument("--resume", default=None,
-                   help="checkpoint .zip to continue from (statistics beside it)")
+                   help="checkpoint .pt to continue from (its .json record, statistics and "
+                        "agent record beside it; a legacy SB3 .zip too)")
     p.add_argument("--episode-seconds", type=EPISODE_SECONDS, default=None,
                    help=f"episode length, {EPISODE_SECONDS.text} (default: the scenario's, "
                         "4 s)")
@@ -113,7 +118,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    metavar="NAME=VALUE",
                    help="TrackingReward option (repeatable, each name once), e.g. "
                         "action_rate_weight=0.1")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_progress_argument(p)
+    add_env_option_argument(p)
     p.add_argument("--seeds", type=seed_list, default=None, metavar="SEEDS",
                    help="one training per seed (0,1,2 or 0-2, each once) into "
                         "OUT/seed_<seed>, instead of --seed; with --backend ray the runs are "
@@ -212,7 +218,10 @@ def run(args: argparse.Namespace) -> int:
                       alpha=DEFAULT_ALPHA if args.alpha is None else args.alpha,
                       action_repeat=args.action_repeat,
                       tracking=_options(args.tracking, "--tracking"),
-                      reward=_options(args.reward, "--reward"))
+                      reward=_options(args.reward, "--reward"),
+                      env=dict(env_options(args.env, [args.scenario],
+                                           reserved=("reward_error_scale",
+                                                     "reward_effort_weight"))))
     steps = user_errors(cfg.episode_steps)
     if cfg.action_repeat > steps:
         raise UserError(f"--action-repeat {cfg.action_repeat} exceeds the {steps} control "

@@ -1,9 +1,9 @@
 """``ntsmc-gym tune-policy``: tune a controller's gains with MCSS (or CSS) on training seeds.
 
 ``ntsmc-gym tune-policy --policy ctc --scenario full --observer adaptive --budget 60
---seeds 1000,1001,1002 --episode-seconds 2 --workers 1 --out gains.json`` writes a gains file
-(:mod:`ntsmc_gym.apps.tuning.gains`). Search spaces and cost:
-:mod:`ntsmc_gym.apps.tuning.policy`. Evaluate the gains on other seeds than ``--seeds``.
+--episode-seeds 1000,1001,1002 --episode-seconds 2 --workers 1 --out gains.json`` writes a
+gains file (:mod:`ntsmc_gym.apps.tuning.gains`). Search spaces and cost:
+:mod:`ntsmc_gym.apps.tuning.policy`. Evaluate the gains on other seeds than ``--episode-seeds``.
 """
 
 from __future__ import annotations
@@ -12,6 +12,7 @@ import argparse
 import sys
 
 from ntsmc_gym.apps.errors import UserError, user_errors
+from ntsmc_gym.apps.registry import CONTROLLERS
 
 from ._common import (
     BUDGET,
@@ -21,8 +22,14 @@ from ._common import (
     WORKERS,
     Ranged,
     add_backend_arguments,
+    add_env_option_argument,
+    add_progress_argument,
     backend_options,
+    env_options,
+    observer_help,
     resolve_workers,
+    robot_help,
+    scenario_help,
 )
 from .tune_ukf import (
     SeedGroups,
@@ -43,14 +50,15 @@ HELP = "tune a controller's gains with MCSS on training seeds"
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The options of ``tune-policy``."""
     parser.add_argument("--policy", required=True,
-                        help="pd, pid, ctc, smc, sta, ntsmc, ntsmc-sat, nn-ntsmc or nn-off")
-    parser.add_argument("--scenario", default="full", help="environment scenario (full)")
-    parser.add_argument("--observer", default="adaptive",
-                        help="none, fd, fixed, adaptive (default), oracle or a tuned .json")
+                        help="a tunable controller: "
+                        + ", ".join(e.name for e in CONTROLLERS.entries() if e.search_space))
+    parser.add_argument("--scenario", default="full", help=scenario_help("full"))
+    parser.add_argument("--observer", default="adaptive", help=observer_help())
     parser.add_argument("--budget", type=BUDGET, default=60,
                         help=budget_help(60, "candidate evaluations, each one episode per "
                                              "seed"))
-    parser.add_argument("--seeds", type=seed_list, nargs="+", default=[(1000, 1001, 1002)],
+    parser.add_argument("--episode-seeds", type=seed_list, nargs="+",
+                        default=[(1000, 1001, 1002)],
                         metavar="SEEDS", action=SeedGroups,
                         help="training episode seeds: 1000,1001,1002 or 1000-1002 (default); "
                              f"each from {SEED.text}, at most {MAX_SEEDS}, distinct; keep "
@@ -62,7 +70,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "local Ray's CPUs, all by default); the result does not depend "
                              "on it")
     parser.add_argument("--out", default="gains.json", help="output gains JSON (gains.json)")
-    parser.add_argument("--robot", default="puma560", help="puma560 (default), ur5 or a URDF")
+    parser.add_argument("--robot", default="puma560", help=robot_help())
     parser.add_argument("--method", choices=("mcss", "css", "cma", "de"), default="mcss",
                         help="optimizer: mcss (default), css, cma (CMA-ES) or de "
                              "(differential evolution); same budget for each")
@@ -71,7 +79,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--chattering-weight", type=CHATTERING_WEIGHT, default=None,
                         help="λ of the cost RMSE + λ·chattering/τmax, "
                              f"{CHATTERING_WEIGHT.text} (1e-4)")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_progress_argument(parser)
+    add_env_option_argument(parser)
     add_backend_arguments(parser)
 
 
@@ -87,9 +96,10 @@ def run(args: argparse.Namespace) -> int:
     config = user_errors(
         PolicyTuningConfig, policy=args.policy, scenario=args.scenario,
         observer=args.observer, budget=args.budget,
-        seeds=distinct_seeds(args.seeds, "--seeds"),
+        seeds=distinct_seeds(args.episode_seeds, "--episode-seeds"),
         robot=args.robot, episode_seconds=args.episode_seconds, method=args.method,
         optimizer_seed=args.optimizer_seed,
+        env_overrides=dict(env_options(args.env, [args.scenario])),
         **({} if args.chattering_weight is None
            else {"chattering_weight": args.chattering_weight}))
     if not args.out:

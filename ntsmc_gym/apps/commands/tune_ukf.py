@@ -20,8 +20,12 @@ from ._common import (
     SEED,
     WORKERS,
     add_backend_arguments,
+    add_env_option_argument,
+    add_progress_argument,
     backend_options,
+    env_options,
     resolve_workers,
+    robot_help,
 )
 
 NAME = "tune-ukf"
@@ -111,9 +115,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help=f"parallel processes, {WORKERS.text} (1; with --backend ray: the "
                              "local Ray's CPUs, all by default); the result does not depend "
                              "on it")
-    parser.add_argument("--seed", "--optimizer-seed", dest="optimizer_seed", type=SEED,
+    parser.add_argument("--optimizer-seed", dest="optimizer_seed", type=SEED,
                         default=0, help=f"optimizer seed, {SEED.text} (0)")
-    parser.add_argument("--robot", default="puma560", help="puma560 (default), ur5 or a URDF")
+    parser.add_argument("--robot", default="puma560", help=robot_help())
     parser.add_argument("--episode-seconds", type=EPISODE_SECONDS, default=2.0,
                         help=f"tuning episode length, {EPISODE_SECONDS.text} (2)")
     parser.add_argument("--episode-seeds", type=seed_list, nargs="+", default=[(0, 1, 2)],
@@ -125,7 +129,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--filter", choices=("ukf", "augmented"), default="ukf",
                         help="ukf: state [q, dq] (default); augmented: [q, dq, d] with the "
                              "joint-torque disturbance d, whose random-walk std is tuned too")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_progress_argument(parser)
+    add_env_option_argument(parser)
     add_backend_arguments(parser)
 
 
@@ -140,7 +145,8 @@ def run(args: argparse.Namespace) -> int:
         robot=args.robot,
         episode_seconds=args.episode_seconds, groups=args.groups, filter=args.filter,
         method=args.method,
-        optimizer_seed=args.optimizer_seed)
+        optimizer_seed=args.optimizer_seed,
+        env_overrides=dict(env_options(args.env, [args.scenario])))
     if not args.out:
         raise UserError("--out must name a file")
     user_errors(check_output_path, args.out, kind="file")

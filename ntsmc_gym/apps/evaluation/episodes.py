@@ -21,17 +21,18 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-import gymnasium as gym
 import numpy as np
 
 from ntsmc_gym.apps.jobs import run_jobs
 from ntsmc_gym.apps.limits import DEFAULT_BATCH, MAX_BATCH_SECONDS
 from ntsmc_gym.envs.scenarios import ArmTrackingConfig
+from ntsmc_gym.policies import make_policy
 from ntsmc_gym.rollout import EpisodeTrace, make_vector_env, rollout
-from ntsmc_gym.rollout import make_env as rollout_make_env
 
 from . import metrics as M
-from .predictors import make_predictor, resolve_gains
+from .predictors import make_predictor
+from .resolved import ResolvedPolicy, resolve_policy
+from .settings import EvalSettings, make_env
 from .stats import summarize  # noqa: F401 - re-exported for plots and summary
 
 __all__ = [
@@ -49,43 +50,6 @@ __all__ = [
 ]
 
 
-
-
-@dataclass(frozen=True)
-class EvalSettings:
-    """Everything but policy, scenario and seed.
-
-    Attributes:
-        robot: ``"puma560"``, ``"ur5"`` or a URDF path.
-        observer: ``make_observer`` name (``"adaptive"`` default) or a tuned ``.json``.
-        episode_seconds: episode length, s (``None``: the scenario's default).
-        delta: settling band, rad.
-        env_options: further environment keywords as ``((name, value), ...)``.
-        gains: controller gains, ``"tuned"`` (shipped tuned files where they exist, else the
-            defaults), ``"default"`` or a directory of gains files
-            (:func:`~ntsmc_gym.apps.evaluation.predictors.resolve_gains`).
-    """
-
-    robot: str = "puma560"
-    observer: str = "adaptive"
-    episode_seconds: float | None = None
-    delta: float = M.SETTLING_DELTA
-    env_options: tuple[tuple[str, Any], ...] = ()
-    gains: str = "tuned"
-
-    def env_kwargs(self, scenario: str) -> dict[str, Any]:
-        kw: dict[str, Any] = dict(robot=self.robot, scenario=scenario, **dict(self.env_options))
-        if self.episode_seconds is not None:
-            kw["episode_seconds"] = float(self.episode_seconds)
-        return kw
-
-
-def make_env(scenario: str, settings: EvalSettings, render_mode: str | None = None) -> gym.Env:
-    """The evaluation env of ``scenario``: :func:`ntsmc_gym.rollout.make_env` with
-    ``settings``' robot, observer and options."""
-    kw = settings.env_kwargs(scenario)
-    return rollout_make_env(kw.pop("robot"), kw.pop("scenario"), settings.observer,
-                            render_mode=render_mode, **kw)
 
 
 def _finite_rmse(a: np.ndarray) -> float:
@@ -140,29 +104,48 @@ def episode_metrics(tr: EpisodeTrace, delta: float = M.SETTLING_DELTA) -> dict[s
 
 @dataclass(frozen=True)
 class EpisodeTask:
-    """One unit of work: a policy name or checkpoint path, a scenario, a seed."""
+    """One unit of work: a policy, a scenario, a seed.
 
-    policy: str
+    ``policy`` is a :class:`~.resolved.ResolvedPolicy` (``compare`` and ``evaluate`` resolve
+    every cell once, :func:`~.resolved.resolve_run`); a name or checkpoint path is resolved
+    here, at construction, in the calling process."""
+
+    policy: ResolvedPolicy
     scenario: str
     seed: int
     settings: EvalSettings
     keep_trace: bool = False
     label: str | None = None
 
+    def __post_init__(self) -> None:
+        if isinstance(self.policy, str):
+            object.__setattr__(self, "policy",
+                               resolve_policy(self.policy, self.scenario, self.settings))
+        elif not isinstance(self.policy, ResolvedPolicy):
+            raise ValueError(f"policy must be a name or a ResolvedPolicy, got {self.policy!r}")
+        elif self.policy.scenario != self.scenario:
+            raise ValueError(f"policy {self.policy.name!r} was resolved for scenario "
+                             f"{self.policy.scenario!r}, not {self.scenario!r}")
+
+
+def predictor_for(policy: ResolvedPolicy, env: Any) -> Any:
+    """Build what ``policy`` describes on ``env`` (no lookup: the gains are in it)."""
+    if policy.kind == "controller":
+        return make_policy(policy.name, env, **policy.gains())
+    return make_predictor(policy.name, env)
+
 
 def run_task(task: EpisodeTask) -> tuple[dict[str, Any], EpisodeTrace | None]:
     """Build env + fresh predictor, run the episode, return ``(metrics, trace or None)``."""
     env = make_env(task.scenario, task.settings)
     try:
-        params, source = resolve_gains(task.policy, task.settings.robot, task.scenario,
-                                       task.settings.gains)
-        predictor = make_predictor(task.policy, env, params)
-        label = task.label or task.policy
+        predictor = predictor_for(task.policy, env)
+        label = task.label or task.policy.label
         tr = rollout(env, predictor, task.seed, policy=label, scenario=task.scenario)
     finally:
         env.close()
     metrics = episode_metrics(tr, task.settings.delta)
-    metrics["gains"] = source
+    metrics["gains"] = task.policy.gains_source
     return metrics, (tr if task.keep_trace else None)
 
 
@@ -172,7 +155,7 @@ class BatchTask:
 
     ``keep`` (one flag per seed) says which traces to return."""
 
-    policy: str
+    policy: ResolvedPolicy
     scenario: str
     seeds: tuple[int, ...]
     settings: EvalSettings
@@ -192,17 +175,15 @@ def run_batch(task: BatchTask) -> list[tuple[dict[str, Any], EpisodeTrace | None
         venv = make_vector_env(robot, scenario, task.settings.observer,
                                num_envs=len(task.seeds), **kw)
     try:
-        params, source = resolve_gains(task.policy, task.settings.robot, task.scenario,
-                                       task.settings.gains)
-        predictor = make_predictor(task.policy, venv, params)
-        traces = rollout(venv, predictor, list(task.seeds), policy=task.label or task.policy,
-                         scenario=task.scenario)
+        predictor = predictor_for(task.policy, venv)
+        traces = rollout(venv, predictor, list(task.seeds),
+                         policy=task.label or task.policy.label, scenario=task.scenario)
     finally:
         venv.close()
     out = []
     for tr, keep in zip(traces, task.keep, strict=True):
         metrics = episode_metrics(tr, task.settings.delta)
-        metrics["gains"] = source
+        metrics["gains"] = task.policy.gains_source
         out.append((metrics, tr if keep else None))
     return out
 

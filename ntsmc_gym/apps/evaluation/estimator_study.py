@@ -55,9 +55,11 @@ def estimator_rows(robot: str, scenario: str) -> dict[str, str]:
 def estimator_study(scenarios: Sequence[str], policies: Sequence[str], seeds: Sequence[int],
                     robot: str = "puma560", episode_seconds: float | None = None,
                     workers: int = 1, progress: Callable[[int, int], None] | None = None,
-                    batch: int = DEFAULT_BATCH) -> dict[str, Any]:
+                    batch: int = DEFAULT_BATCH,
+                    env_options: tuple[tuple[str, Any], ...] = ()) -> dict[str, Any]:
     """Run every (scenario, estimator row, policy, seed) episode (the seeds of one
     (scenario, estimator, policy) ``batch`` at a time in lockstep); aggregate over seeds.
+    ``env_options``: further environment knobs ``((name, value), ...)`` for every episode.
 
     Returns:
         ``{"rows": [{"scenario", "estimator", "policy", "n", "terminated",
@@ -72,7 +74,8 @@ def estimator_study(scenarios: Sequence[str], policies: Sequence[str], seeds: Se
     for scenario in scenarios:
         for est, observer in estimator_rows(robot, scenario).items():
             settings = EvalSettings(robot=robot, observer=observer,
-                                    episode_seconds=episode_seconds, gains="default")
+                                    episode_seconds=episode_seconds, gains="default",
+                                    env_options=tuple(env_options))
             for policy in policies:
                 for seed in seeds:
                     tasks.append(EpisodeTask(policy, scenario, int(seed), settings))

@@ -6,11 +6,34 @@ import math
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-from .predictors import RL_BASELINES
+from ntsmc_gym.apps.registry import CONTROLLERS, MAIN_POLICY, family_of
+
 from .stats import paired_ratio
 from .summary import pm as _pm
 
-__all__ = ["findings"]
+__all__ = ["RL_FAMILIES", "findings", "group_policies", "policy_family"]
+
+#: report groups of learned policies (the rest are controller families of the registry)
+RL_FAMILIES = ("pure RL", "residual RL", "RL checkpoint")
+
+
+def policy_family(label: str) -> str:
+    """The report group of a policy label: its registry family; a label the registry does not
+    know is an RL checkpoint's file stem (``describe_policy``)."""
+    try:
+        return family_of(label)
+    except ValueError:
+        return "RL checkpoint"
+
+
+def group_policies(policies: Sequence[str]) -> dict[str, list[str]]:
+    """``{group: [labels]}`` in the registry's family order, then the RL groups; empty groups
+    left out."""
+    order = [*dict.fromkeys(e.family for e in CONTROLLERS.entries()), *RL_FAMILIES]
+    groups: dict[str, list[str]] = {g: [] for g in order}
+    for p in policies:
+        groups[policy_family(p)].append(p)
+    return {g: v for g, v in groups.items() if v}
 
 
 def _ratio_text(a: float, b: float) -> str:
@@ -46,14 +69,15 @@ def _pairs(rows: Sequence[Mapping[str, Any]] | None, scenario: str, policy: str,
 
 
 def findings(summary: Mapping[str, Mapping[str, Mapping[str, Any]]], policies: Sequence[str],
-             scenarios: Sequence[str], main: str = "nn-ntsmc",
+             scenarios: Sequence[str], main: str = MAIN_POLICY,
              rows: Sequence[Mapping[str, Any]] | None = None) -> list[str]:
     """Generated sentences about the numbers (each one computed from ``summary``; with the
     episode ``rows``, "separated" means the paired per-seed ratio's 95 % CI excludes 1)."""
     out: list[str] = []
     key_sc = "full" if "full" in scenarios else scenarios[-1]
-    rl = [p for p in policies if p in RL_BASELINES or p not in (
-        "pd", "ctc", "smc", "ntsmc", "ntsmc-sat", "nn-ntsmc")]
+    families = {p: policy_family(p) for p in policies}
+    rl = [p for p in policies if families[p] in RL_FAMILIES]
+    sanity = [p for p in policies if families[p] == "sanity"]
     if main in policies:
         ref = summary[key_sc][main]
         for p in rl:
@@ -74,7 +98,7 @@ def findings(summary: Mapping[str, Mapping[str, Mapping[str, Any]]], policies: S
                      if c["ended_early"] else "")
             out.append(f"On `{key_sc}`, **{p}** against **{main}**: " + "; ".join(parts)
                        + early + ".")
-    classical = [p for p in policies if p not in rl and p != main]
+    classical = [p for p in policies if p not in rl and p not in sanity and p != main]
     if main in policies and classical:
         ref = summary[key_sc][main]
         parts = []
@@ -89,9 +113,26 @@ def findings(summary: Mapping[str, Mapping[str, Mapping[str, Any]]], policies: S
         if parts:
             out.append(f"On `{key_sc}`, tracking RMSE of the other controllers relative to "
                        f"{main}'s: " + "; ".join(parts) + ".")
+    ablations = [p for p in policies if families[p] == "ablation"]
+    for p in ablations if main in policies else []:
+        ratios = []
+        for sc in scenarios:
+            a, b = summary[sc][main]["rmse"]["mean"], summary[sc][p]["rmse"]["mean"]
+            if math.isfinite(a) and math.isfinite(b) and a > 0:
+                sep = "" if _clear(summary[sc][main], summary[sc][p], "rmse",
+                                   _pairs(rows, sc, p, main, "rmse")) else " (not separated)"
+                ratios.append(f"{sc} {b / a:.2f}×{sep}")
+        if ratios:
+            out.append(f"Ablation **{p}** ({CONTROLLERS[p].summary}): its tracking RMSE "
+                       f"relative to {main}'s, " + ", ".join(ratios)
+                       + " (below 1: the removed part did not help there).")
+    for p in sanity:
+        cells = [f"{sc} {_pm(summary[sc][p], 'rmse')} rad" for sc in scenarios]
+        out.append(f"Sanity row **{p}** ({CONTROLLERS[p].summary}; left out of the rankings): "
+                   "tracking RMSE " + ", ".join(cells) + ".")
     for sc in scenarios:
         cells = summary[sc]
-        ok = [p for p in policies if math.isfinite(cells[p]["rmse"]["mean"])]
+        ok = [p for p in policies if p not in sanity and math.isfinite(cells[p]["rmse"]["mean"])]
         full = [p for p in ok if cells[p]["ended_early"] == 0]
         if not ok:
             continue

@@ -3,9 +3,10 @@
 * controller names (``ntsmc_gym.policies.available_policies()``: pd, ctc, smc, ntsmc,
   ntsmc-sat, nn-ntsmc, ...) -> ``make_policy(name, env)``;
 * the shipped agents :data:`RL_BASELINES` (``ppo``, ``sac``, ``td3`` and ``ppo-residual``,
-  ``sac-residual``, ``td3-residual``) -> ``ntsmc_gym/baselines/<name>/model.zip``;
-* a path to an SB3 ``.zip`` -> that model, with the observation statistics stored next to it
-  (``X.zip`` -> ``X_obs_stats.json``) applied to every observation before ``model.predict``.
+  ``sac-residual``, ``td3-residual``) -> ``ntsmc_gym/baselines/<name>/model.pt``;
+* a path to a model ``X.pt`` (its record ``X.json`` beside it; or an SB3 ``.zip`` of an
+  earlier version) -> that model, with the observation statistics stored next to it
+  (``X_obs_stats.json``) applied to every observation before the network.
 
 A model with an agent record beside it (``X_agent.json``, every model trained by this
 version) runs as :class:`~ntsmc_gym.apps.training.agent.AgentPredictor` on the observed env:
@@ -13,13 +14,14 @@ its tracking observation, action repeat and residual base (with the gains record
 training time) are applied inside the predictor, so ``compare --policies pd,sac-residual``
 just works. A model without one is a legacy raw-observation model (:class:`SB3Predictor`).
 
-Loading never executes code from the files: the statistics and agent records are JSON, the
-model is read with :func:`ntsmc_gym.apps.training.checkpoints.load_model`, which refuses any
-pickled entry it does not rebuild from plain fields itself, and every shipped file is checked
-against ``ntsmc_gym/baselines/MANIFEST.json`` (SHA-256) first. Only an explicit
-``--trust-checkpoint`` (environment variable :data:`TRUST_ENV` = ``1``, inherited by worker
-processes) lets SB3 unpickle what the safe loader refuses, or reads a pickled
-``X_vecnormalize.pkl`` when no JSON statistics exist.
+Loading never executes code from the files: the statistics, agent and model records are
+JSON, the weights are read with ``torch.load(weights_only=True)`` (tensors only) by
+:func:`ntsmc_gym.apps.training.checkpoints.load_model`, which builds the SB3 model from its
+record, and every shipped file is checked against ``ntsmc_gym/baselines/MANIFEST.json``
+(SHA-256) first. A legacy SB3 ``.zip`` is read without unpickling by the frozen legacy
+loader; only an explicit ``--trust-checkpoint`` (environment variable :data:`TRUST_ENV` =
+``1``, inherited by worker processes) lets SB3 unpickle what that loader refuses, or reads a
+pickled ``X_vecnormalize.pkl`` when no JSON statistics exist. A ``.pt`` model never needs it.
 """
 
 from __future__ import annotations
@@ -32,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from ntsmc_gym import PACKAGE_DIR
+from ntsmc_gym.apps.registry import AGENTS, BASELINE_DIR, CONTROLLERS, GAINS_DIR
 
 __all__ = [
     "BASELINE_DIR",
@@ -53,9 +55,8 @@ __all__ = [
     "validate_policy_name",
 ]
 
-BASELINE_DIR = PACKAGE_DIR / "baselines"
-#: the shipped agents (``ntsmc_gym/baselines/<name>``)
-RL_BASELINES = ("ppo", "sac", "td3", "ppo-residual", "sac-residual", "td3-residual")
+#: the shipped agents' names (``ntsmc_gym/baselines/<name>``; the registry's :data:`AGENTS`)
+RL_BASELINES = tuple(AGENTS)
 #: environment variable set by ``--trust-checkpoint`` (crosses to worker processes)
 TRUST_ENV = "NTSMC_GYM_TRUST_CHECKPOINT"
 
@@ -75,7 +76,7 @@ def set_trust_checkpoints(on: bool) -> None:
 
 def verify_baseline(name: str, root: str | os.PathLike = BASELINE_DIR) -> Path:
     """Check every file of the shipped agent ``name`` against the SHA-256 manifest; returns
-    its ``model.zip``. ``ValueError`` names the first missing, unlisted or modified file."""
+    its ``model.pt``. ``ValueError`` names the first missing, unlisted or modified file."""
     from ntsmc_gym.apps.training.manifest import MANIFEST, _read, check_shipped
 
     d = Path(root) / name
@@ -93,27 +94,27 @@ def verify_baseline(name: str, root: str | os.PathLike = BASELINE_DIR) -> Path:
                 raise ValueError(f"shipped agent {name!r}: {f.name!r} is not in the manifest "
                                  f"{str(manifest)!r}: refusing an unlisted file")
             check_shipped(f)
-    return d / "model.zip"
+    return d / "model.pt"
 
 
 def controller_names() -> list[str]:
-    from ntsmc_gym.policies import available_policies
-
-    return list(available_policies())
+    """The registered controllers' names."""
+    return CONTROLLERS.names()
 
 
 def baseline_checkpoint(algo: str) -> Path:
     """Path of the committed checkpoint of ``algo`` (may not exist)."""
-    return BASELINE_DIR / algo / "model.zip"
+    return BASELINE_DIR / algo / "model.pt"
 
 
 def _stats_candidates(path: Path, trust: bool = False) -> list[Path]:
-    """JSON statistics; with ``trust`` also SB3's pickled VecNormalize files."""
-    from ntsmc_gym.apps.training.paths import obs_stats_path
+    """JSON statistics; with ``trust``, for a legacy zip, also SB3's pickled VecNormalize
+    files (a ``.pt`` model always has JSON statistics)."""
+    from ntsmc_gym.apps.training.paths import model_stem, obs_stats_path
 
     out = [obs_stats_path(path)]
-    if trust:
-        stem = path.name[:-4] if path.name.endswith(".zip") else path.name
+    if trust and not path.name.endswith(".pt"):
+        stem = model_stem(path)
         out += [path.with_name(stem + "_vecnormalize.pkl"), path.with_name("vecnormalize.pkl")]
     return out
 
@@ -125,11 +126,18 @@ def detect_algo(path: str | os.PathLike) -> str:
     path = Path(path)
     if agent_path(path).is_file():
         return load_agent_spec(agent_path(path)).algo
+    if path.name.endswith(".pt"):  # its record says
+        from ntsmc_gym.apps.training.checkpoints import checkpoint_info
+
+        algo = checkpoint_info(path).algo
+        if algo is None:  # pragma: no cover - a parsed record always names one
+            raise ValueError(f"{str(path)!r} names no algorithm")
+        return algo
     cfg = path.with_name("train_config.json")
     if cfg.is_file():
         try:
             algo = json.loads(cfg.read_text())["config"]["algo"]
-            if algo in RL_BASELINES:
+            if algo in ("ppo", "sac", "td3"):
                 return algo
         except (ValueError, KeyError, TypeError, OSError):
             pass
@@ -144,34 +152,46 @@ def detect_algo(path: str | os.PathLike) -> str:
 
 
 def check_checkpoint(path: str | os.PathLike) -> tuple[Path, Path, str]:
-    """Validate an SB3 checkpoint: returns ``(model path, stats path, algo)``.
+    """Validate a checkpoint: returns ``(model path, stats path, algo)``.
 
-    Raises ``ValueError`` with a clear message if the file is missing, not a zip, lacks SB3
-    data, or has no VecNormalize statistics beside it.
+    A model ``X.pt`` needs its record ``X.json`` (read and checked here); any other file is
+    taken for a legacy SB3 ``.zip``. Raises ``ValueError`` with a clear message if the file
+    is missing, its record missing or invalid, a legacy file is not a zip or lacks SB3 data,
+    or there are no VecNormalize statistics beside it.
     """
     p = Path(path)
     if p.is_dir():
-        inside = [str(p / n) for n in ("best_model.zip", "model.zip") if (p / n).is_file()]
+        inside = [str(p / n) for n in ("best_model.pt", "model.pt", "best_model.zip",
+                                       "model.zip") if (p / n).is_file()]
         hint = f": did you mean {inside[0]!r}?" if inside else ""
-        raise ValueError(f"checkpoint {str(p)!r} is a directory; expected an SB3 model .zip "
-                         "file, its statistics <name>_obs_stats.json beside it (e.g. "
-                         f"<run>/model.zip of ntsmc-gym train){hint}")
+        raise ValueError(f"checkpoint {str(p)!r} is a directory; expected a model file X.pt "
+                         "with its record X.json and statistics X_obs_stats.json beside it "
+                         f"(e.g. <run>/model.pt of ntsmc-gym train){hint}")
     if not p.is_file():
         raise ValueError(f"checkpoint {str(p)!r} does not exist")
-    try:
-        with zipfile.ZipFile(p) as zf:
-            names = set(zf.namelist())
-            bad = zf.testzip()
-    except (zipfile.BadZipFile, OSError) as exc:
-        raise ValueError(f"checkpoint {str(p)!r} is not a valid SB3 .zip ({exc})") from None
-    if bad is not None or "data" not in names or "policy.pth" not in names:
-        raise ValueError(f"checkpoint {str(p)!r} is corrupt or not an SB3 model "
-                         f"(entries: {sorted(names)})")
+    if p.name.endswith(".pt"):
+        from ntsmc_gym.apps.training.checkpoints import checkpoint_info
+
+        try:
+            checkpoint_info(p)
+        except FileNotFoundError as exc:
+            raise ValueError(f"checkpoint {str(p)!r}: {exc}") from None
+    else:
+        try:
+            with zipfile.ZipFile(p) as zf:
+                names = set(zf.namelist())
+                bad = zf.testzip()
+        except (zipfile.BadZipFile, OSError) as exc:
+            raise ValueError(f"checkpoint {str(p)!r} is not a valid SB3 .zip ({exc})") \
+                from None
+        if bad is not None or "data" not in names or "policy.pth" not in names:
+            raise ValueError(f"checkpoint {str(p)!r} is corrupt or not an SB3 model "
+                             f"(entries: {sorted(names)})")
     trust = trust_checkpoints()
     stats = next((c for c in _stats_candidates(p, trust) if c.is_file()), None)
     if stats is None:
-        hint = "" if trust else (" (a pickled VecNormalize file is read only with "
-                                 "--trust-checkpoint)")
+        hint = "" if trust or p.name.endswith(".pt") else (
+            " (a pickled VecNormalize file is read only with --trust-checkpoint)")
         raise ValueError(f"checkpoint {str(p)!r} has no observation statistics: expected "
                          f"{' or '.join(repr(str(c)) for c in _stats_candidates(p))}{hint}")
     return p, stats, detect_algo(p)
@@ -189,7 +209,7 @@ class SB3Predictor:
     """An SB3 model with its VecNormalize observation statistics, behind ``predict``.
 
     Args:
-        path: the model ``.zip``.
+        path: the model ``X.pt`` (or a legacy SB3 ``.zip``).
         obs_dim: the observation size of the env it will run on (checked).
     """
 
@@ -231,28 +251,18 @@ def validate_policy_name(name: str) -> str:
         verify_baseline(name)
         check_checkpoint(ckpt)
         return "sb3"
-    if name.endswith(".zip") or os.sep in name or Path(name).exists():
+    if name.endswith((".pt", ".zip")) or os.sep in name or Path(name).exists():
         check_checkpoint(name)
         return "sb3"
     raise ValueError(f"unknown policy {name!r}: expected one of "
-                     f"{controller_names() + list(RL_BASELINES)} or an SB3 checkpoint .zip")
-
-
-#: directory of the shipped tuned gains, ``<robot>_<scenario>_<policy>.json``
-GAINS_DIR = PACKAGE_DIR / "gains"
-
-
-#: scenarios that are variants of another one use its tuned gains (``reaching`` is ``full``
-#: started off the reference: it tests how the gains tuned on ``full`` handle the reaching)
-GAINS_SCENARIO = {"reaching": "full"}
+                     f"{controller_names() + list(RL_BASELINES)} or a checkpoint .pt")
 
 
 def gains_path(policy: str, robot: str, scenario: str,
                directory: str | os.PathLike = GAINS_DIR) -> Path:
     """Where the tuned gains of ``policy`` for ``robot`` × ``scenario`` live (may not exist;
-    a variant scenario maps to its base through :data:`GAINS_SCENARIO`)."""
-    scenario = GAINS_SCENARIO.get(scenario, scenario)
-    return Path(directory) / f"{Path(str(robot)).stem}_{scenario}_{policy}.json"
+    :meth:`~ntsmc_gym.apps.registry.ControllerEntry.gains_path`)."""
+    return CONTROLLERS[policy].gains_path(robot, scenario, directory)
 
 
 def resolve_gains(policy: str, robot: str, scenario: str, gains: str = "tuned"
@@ -328,6 +338,6 @@ def _agent_predictor(path: Path, env: Any) -> Any:
 
 def describe_policy(name: str) -> str:
     """Short label: the name, or ``algo:file`` for a checkpoint path."""
-    if name in RL_BASELINES or not (name.endswith(".zip") or os.sep in name):
+    if name in RL_BASELINES or not (name.endswith((".pt", ".zip")) or os.sep in name):
         return name
     return Path(name).stem

@@ -9,41 +9,30 @@ from __future__ import annotations
 import json
 import os
 import platform
-import sys
 import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from ntsmc_gym.apps.provenance import provenance as current_provenance
+from ntsmc_gym.apps.provenance import provenance_text
+from ntsmc_gym.apps.registry import AGENTS, BASELINE_DIR, FAMILIES, MAIN_POLICY
+
 from .episodes import EvalSettings
-from .findings import findings
-from .predictors import BASELINE_DIR, RL_BASELINES
+from .findings import findings, group_policies
 from .summary import format_table, paired_table, summary_table
 
 __all__ = ["markdown_report"]
 
 
-def git_revision() -> str:
-    """``<commit>`` (+ ``, uncommitted changes in ntsmc_gym/``) of the package's checkout."""
-    import subprocess
-
-    root = Path(__file__).resolve().parents[3]
-    try:
-        rev = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=root, text=True,
-                             capture_output=True, timeout=10, check=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--", "ntsmc_gym"], cwd=root,
-                               text=True, capture_output=True, timeout=10).stdout.strip()
-    except (OSError, subprocess.SubprocessError):
-        return "unknown revision"
-    return f"commit {rev}" + (" with uncommitted changes in ntsmc_gym/" if dirty else "")
-
-
 def markdown_report(rows: Sequence[Mapping[str, Any]], policies: Sequence[str],
                     scenarios: Sequence[str], settings: EvalSettings, seeds: Sequence[int],
                     command: str, wall_time_s: float, images: Mapping[str, Sequence[str]],
-                    workers: int, revision: str | None = None) -> str:
-    """The report; ``revision`` is the code's revision when the run *started*
-    (:func:`git_revision`; taken now if ``None``)."""
+                    workers: int, provenance: Mapping[str, Any] | None = None,
+                    warnings: Sequence[str] = ()) -> str:
+    """The report; ``provenance`` is :func:`ntsmc_gym.apps.provenance.provenance` taken when
+    the run *started* (taken now if ``None``)."""
+    prov = current_provenance() if provenance is None else provenance
     summary = summary_table(rows, policies, scenarios)
     secs = settings.episode_seconds
     lines = [
@@ -51,16 +40,24 @@ def markdown_report(rows: Sequence[Mapping[str, Any]], policies: Sequence[str],
         "",
         f"Produced by `{command}` in {wall_time_s:.0f} s of wall time ({workers} worker"
         f"{'s' if workers > 1 else ''}, {platform.processor() or platform.machine()}, "
-        f"{os.cpu_count()} CPUs, Python {sys.version.split()[0]}), "
-        f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, {revision or git_revision()}.",
+        f"{os.cpu_count()} CPUs), {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}.",
         "",
+        f"- Software: {provenance_text(prov)}.",
         f"- Robot `{settings.robot}`; observer `{settings.observer}` for every policy (the "
         "same state estimator for all, so the comparison is fair).",
+        "- Policies by group: " + "; ".join(
+            f"{g}{f' ({FAMILIES[g]})' if g in FAMILIES else ''}: "
+            + ", ".join(f"`{p}`" for p in members)
+            for g, members in group_policies(policies).items()) + ".",
         f"- Seeds {list(seeds)} for every policy and scenario (same episodes: same reference, "
         "noise, disturbances, plant parameters); episode length "
         f"{'the scenario default (4 s)' if secs is None else f'{secs:g} s'}.",
-        f"- Settling band δ = {settings.delta:g} rad; metric definitions in "
-        "`ntsmc_gym/apps/evaluation/metrics.py` (effort Σ τᵀτ·Δt; chattering Σ|Δτ| per second "
+        *(["- Environment knobs set for every episode (`--env`): "
+           + ", ".join(f"`{k}={v}`" for k, v in settings.env_options) + "."]
+          if settings.env_options else []),
+        *[f"- **Warning:** {w}." for w in warnings],
+        f"- Settling band δ = {settings.delta:g} rad; metric definitions in the module "
+        "`ntsmc_gym.apps.evaluation.metrics` (effort Σ τᵀτ·Δt; chattering Σ|Δτ| per second "
         "summed over joints; chattering/τmax the same per joint over its torque limit, "
         "averaged over joints; τ power >20Hz the share of the normalized torque's power above "
         "20 Hz; RMSE t>=1s the steady window; predict time = `predict` only, mean per step).",
@@ -82,7 +79,7 @@ def markdown_report(rows: Sequence[Mapping[str, Any]], policies: Sequence[str],
     budgets = []
     for p in policies:
         rec = BASELINE_DIR / p / "train_config.json"
-        if p in RL_BASELINES and rec.is_file():
+        if p in AGENTS and rec.is_file():
             try:
                 r = json.loads(rec.read_text())
                 budgets.append(f"{p} {int(r['timesteps'])} steps "
@@ -90,9 +87,9 @@ def markdown_report(rows: Sequence[Mapping[str, Any]], policies: Sequence[str],
             except (ValueError, KeyError, TypeError):
                 continue
     if budgets:
-        lines.append("- RL baselines: the committed checkpoints `ntsmc_gym/baselines/<algo>/`, "
+        lines.append("- RL baselines: the checkpoints shipped in `ntsmc_gym/baselines/<algo>/`, "
                      "trained on `full` with the adaptive UKF for " + ", ".join(budgets)
-                     + " (docs/baselines.md).")
+                     + " (how: baselines.md in the ntsmc-gym documentation).")
     lines += [
         "",
         "## Findings (generated from the numbers below)",
@@ -100,7 +97,7 @@ def markdown_report(rows: Sequence[Mapping[str, Any]], policies: Sequence[str],
     ]
     lines += [f"- {s}" for s in findings(summary, policies, scenarios, rows=rows)]
     lines.append("")
-    reference = "nn-ntsmc" if "nn-ntsmc" in policies else None
+    reference = MAIN_POLICY if MAIN_POLICY in policies else None
     for sc in scenarios:
         lines += [f"## Scenario `{sc}`", "", format_table(summary[sc], policies), ""]
         if reference is not None and len(policies) > 1:

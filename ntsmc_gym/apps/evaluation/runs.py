@@ -16,13 +16,21 @@ from pathlib import Path
 from typing import Any
 
 from ntsmc_gym.apps.outputs import OutputSet, atomic_write_text
+from ntsmc_gym.apps.provenance import provenance
 from ntsmc_gym.rollout import EpisodeTrace, rollout
 from ntsmc_gym.spec import task_spec
 
-from .episodes import DEFAULT_BATCH, EpisodeTask, EvalSettings, make_env, run_tasks
+from .episodes import (
+    DEFAULT_BATCH,
+    EpisodeTask,
+    EvalSettings,
+    make_env,
+    predictor_for,
+    run_tasks,
+)
 from .files import write_csv, write_json
-from .predictors import describe_policy, make_predictor, resolve_gains, validate_policy_name
-from .report import git_revision, markdown_report
+from .report import markdown_report
+from .resolved import ResolvedPolicy, ResolvedRun, resolve_run
 from .summary import METRICS, format_table, summary_table
 
 __all__ = ["compare_command", "evaluate_command", "render_first_episode"]
@@ -62,47 +70,34 @@ def _plots_for(traces: Mapping[str, EpisodeTrace], out: Path, prefix: str,
     return names
 
 
-def render_first_episode(policy: str, scenario: str, seed: int, settings: EvalSettings,
+def render_first_episode(policy: ResolvedPolicy, seed: int, settings: EvalSettings,
                          path: Path, fps: float = 25.0) -> Path:
-    """Re-run one episode with ``render_mode="rgb_array"`` and write a GIF at about ``fps``."""
+    """Re-run one episode of ``policy`` (with its resolved gains) with
+    ``render_mode="rgb_array"`` and write a GIF at about ``fps``."""
     from .plots import save_gif
 
-    env = make_env(scenario, settings, render_mode="rgb_array")
+    env = make_env(policy.scenario, settings, render_mode="rgb_array")
     try:
         dt = task_spec(env).control_dt
         every = max(1, int(round(1.0 / (dt * fps))))
-        tr = rollout(env, make_predictor(policy, env), seed, policy=policy, scenario=scenario,
-                     frame_every=every)
+        tr = rollout(env, predictor_for(policy, env), seed, policy=policy.label,
+                     scenario=policy.scenario, frame_every=every)
         return save_gif(tr.frames, path, fps=1.0 / (every * dt))
     finally:
         env.close()
 
 
 def check_inputs(policies: Sequence[str], scenarios: Sequence[str], seed: int,
-                 settings: EvalSettings) -> None:
-    """Validate names, seed and options before any episode runs (``ValueError`` naming the
+                 settings: EvalSettings, *, episodes: int = 1,
+                 allow_mismatch: bool = False) -> ResolvedRun:
+    """Validate and resolve everything before any episode runs (``ValueError`` naming the
     bad value): every scenario builds an env with the settings' robot, observer and options,
-    and every policy resolves on it."""
-    from ntsmc_gym.envs.scenarios import SCENARIOS
-
+    and every policy resolves (:func:`~.resolved.resolve_run`) and builds on it. Returns the
+    resolved run of seeds ``seed .. seed + episodes - 1``."""
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
-    bad = [s for s in scenarios if s not in SCENARIOS]
-    if bad:
-        raise ValueError(f"unknown scenario(s) {bad}: expected names from {list(SCENARIOS)}")
-    if len(set(policies)) != len(policies):
-        raise ValueError(f"duplicate policy names in {list(policies)}")
-    for p in policies:
-        validate_policy_name(p)
-    for i, sc in enumerate(dict.fromkeys(scenarios)):
-        env = make_env(sc, settings)
-        try:
-            for p in policies:
-                params, _ = resolve_gains(p, settings.robot, sc, settings.gains)
-                if i == 0 or params:  # the observation is the same in every scenario
-                    make_predictor(p, env, params)
-        finally:
-            env.close()
+    return resolve_run(policies, scenarios, list(range(seed, seed + episodes)), settings,
+                       allow_mismatch=allow_mismatch)
 
 
 def _settings_dict(settings: EvalSettings) -> dict[str, Any]:
@@ -128,23 +123,27 @@ def evaluate_command(policy: str, scenario: str, episodes: int, seed: int,
                      render: bool = False,
                      command: str = "", quiet: bool = False, check: bool = True,
                      backend: str = "local", address: str | None = None,
-                     batch: int = DEFAULT_BATCH) -> list[dict[str, Any]]:
+                     batch: int = DEFAULT_BATCH, resolved: ResolvedRun | None = None,
+                     progress: bool = True) -> list[dict[str, Any]]:
     """Evaluate one policy on one scenario over seeds ``seed .. seed+episodes-1``; writes the
     output set ``out`` (a directory or an :class:`OutputSet`): ``report.md``,
     ``results.csv``, ``results.json``, the plots (and ``episode.gif`` with ``render``).
     ``check=False`` skips :func:`check_inputs` (the caller ran it). ``backend``/``address``:
     where the episodes run (:func:`~ntsmc_gym.apps.jobs.make_pool`); ``batch``: episodes in
-    lockstep per process (results do not depend on it)."""
-    if check:
-        check_inputs([policy], [scenario], seed, settings)
-    output = out if isinstance(out, OutputSet) else OutputSet(out, command="evaluate")
-    label = describe_policy(policy)
+    lockstep per process (results do not depend on it); ``resolved``: the run as
+    :func:`check_inputs` resolved it (resolved here if ``None``); ``progress``: the bar."""
     seeds = list(range(seed, seed + episodes))
-    tasks = [EpisodeTask(policy, scenario, s, settings, keep_trace=(i == 0), label=label)
+    if resolved is None:
+        resolved = resolve_run([policy], [scenario], seeds, settings, build=check)
+    output = out if isinstance(out, OutputSet) else OutputSet(out, command="evaluate")
+    cell = resolved.cell(policy, scenario)
+    label = cell.label
+    tasks = [EpisodeTask(cell, scenario, s, settings, keep_trace=(i == 0), label=label)
              for i, s in enumerate(seeds)]
-    revision = git_revision()
+    prov = provenance()
     t0 = time.perf_counter()
-    res = run_tasks(tasks, workers, progress=None if quiet else _progress(f"evaluate {label}"),
+    bar = None if quiet or not progress else _progress(f"evaluate {label}")
+    res = run_tasks(tasks, workers, progress=bar,
                     backend=backend, address=address, batch=batch)
     rows = [m for m, _ in res]
     summary = summary_table(rows, [label], [scenario])
@@ -157,14 +156,16 @@ def evaluate_command(policy: str, scenario: str, episodes: int, seed: int,
         plot_joint_rmse(rows, staging / "joint_rmse.png")
         images[scenario].append("joint_rmse.png")
         if render:
-            render_first_episode(policy, scenario, seeds[0], settings, staging / "episode.gif")
+            render_first_episode(cell, seeds[0], settings, staging / "episode.gif")
             images[scenario].append("episode.gif")
         wall = time.perf_counter() - t0
         report = markdown_report(rows, [label], [scenario], settings, seeds, command, wall,
-                                 images, workers, revision)
+                                 images, workers, prov, warnings=resolved.warnings)
         atomic_write_text(staging / "report.md", report + "\n")
-        write_json({"command": command, "policy": policy, "scenario": scenario, "seeds": seeds,
-                    "settings": _settings_dict(settings), "batch": batch, "wall_time_s": wall,
+        write_json({"command": command, "provenance": prov,
+                    "policy": policy, "scenario": scenario, "seeds": seeds,
+                    "settings": _settings_dict(settings), "resolved": resolved.to_json(),
+                    "batch": batch, "wall_time_s": wall,
                     "rows": rows,
                     "summary": summary[scenario][label],
                     "files": ["report.md", "results.csv", *images[scenario]]},
@@ -184,24 +185,27 @@ def compare_command(policies: Sequence[str], scenarios: Sequence[str], episodes:
                     out: str | Path | OutputSet, settings: EvalSettings,
                     workers: int = 1, command: str = "", quiet: bool = False, check: bool = True,
                     backend: str = "local", address: str | None = None,
-                    batch: int = DEFAULT_BATCH) -> list[dict[str, Any]]:
+                    batch: int = DEFAULT_BATCH, resolved: ResolvedRun | None = None,
+                    progress: bool = True) -> list[dict[str, Any]]:
     """Every policy on every scenario with the same seeds; writes the output set ``out`` (a
     directory or an :class:`OutputSet`): ``report.md``, ``results.csv``, ``results.json`` and
     the PNGs. ``check=False`` skips :func:`check_inputs` (the caller ran it).
     ``backend``/``address``: where the episodes run (:func:`~ntsmc_gym.apps.jobs.make_pool`);
     ``batch``: episodes of one (policy, scenario) in lockstep per process (results do not
-    depend on it)."""
-    if check:
-        check_inputs(policies, scenarios, seed, settings)
-    output = out if isinstance(out, OutputSet) else OutputSet(out, command="compare")
-    labels = [describe_policy(p) for p in policies]
+    depend on it); ``resolved``: the run as :func:`check_inputs` resolved it (resolved here
+    if ``None``); ``progress``: the bar."""
     seeds = list(range(seed, seed + episodes))
-    tasks = [EpisodeTask(p, sc, s, settings, keep_trace=(i == 0), label=lab)
+    if resolved is None:
+        resolved = resolve_run(policies, scenarios, seeds, settings, build=check)
+    output = out if isinstance(out, OutputSet) else OutputSet(out, command="compare")
+    labels = [resolved.cell(p, scenarios[0]).label for p in policies]
+    tasks = [EpisodeTask(resolved.cell(p, sc), sc, s, settings, keep_trace=(i == 0), label=lab)
              for sc in scenarios for p, lab in zip(policies, labels, strict=True)
              for i, s in enumerate(seeds)]
-    revision = git_revision()
+    prov = provenance()
     t0 = time.perf_counter()
-    res = run_tasks(tasks, workers, progress=None if quiet else _progress("compare"),
+    res = run_tasks(tasks, workers, progress=None if quiet or not progress
+                    else _progress("compare"),
                     backend=backend, address=address, batch=batch)
     rows = [m for m, _ in res]
     summary = summary_table(rows, labels, scenarios)
@@ -219,10 +223,12 @@ def compare_command(policies: Sequence[str], scenarios: Sequence[str], episodes:
         images["_all"] = ["comparison.png", "pareto.png"]
         wall = time.perf_counter() - t0
         report = markdown_report(rows, labels, scenarios, settings, seeds, command, wall,
-                                 images, workers, revision)
+                                 images, workers, prov, warnings=resolved.warnings)
         atomic_write_text(staging / "report.md", report + "\n")
-        write_json({"command": command, "policies": list(policies), "scenarios": list(scenarios),
-                    "seeds": seeds, "settings": _settings_dict(settings), "batch": batch,
+        write_json({"command": command, "provenance": prov,
+                    "policies": list(policies), "scenarios": list(scenarios),
+                    "seeds": seeds, "settings": _settings_dict(settings),
+                    "resolved": resolved.to_json(), "batch": batch,
                     "wall_time_s": wall,
                     "rows": rows, "summary": summary}, staging / "results.json")
     if not quiet:

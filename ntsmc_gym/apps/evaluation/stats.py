@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["BOOTSTRAP_SAMPLES", "paired_ratio", "summarize"]
+__all__ = ["BOOTSTRAP_SAMPLES", "mean_ci", "paired_ratio", "proportion_ci", "summarize"]
 
 #: bootstrap resamples of the paired ratio's confidence interval
 BOOTSTRAP_SAMPLES = 2000
@@ -70,3 +70,44 @@ def paired_ratio(values: Sequence[float], reference: Sequence[float], *,
         p = float(wilcoxon(logs).pvalue)
     return {"ratio": float(np.exp(logs.mean())), "lo": float(lo), "hi": float(hi),
             "p_wilcoxon": p, "n": n}
+
+
+def mean_ci(values: Sequence[float], level: float = 0.95) -> tuple[float, float, float, int]:
+    """``(mean, lo, hi, n)``: Student-t confidence interval of the mean over the finite
+    values (``lo``/``hi`` NaN below 2 values; all NaN and ``n`` 0 if none).
+
+    >>> m, lo, hi, n = mean_ci([1.0, 2.0, 3.0])
+    >>> m, round(lo, 3), round(hi, 3), n
+    (2.0, -0.484, 4.484, 3)
+    """
+    if not 0.0 < level < 1.0:
+        raise ValueError(f"level must be in (0, 1), got {level!r}")
+    m, s, n = summarize(values)
+    if n < 2:
+        return m, float("nan"), float("nan"), n
+    from scipy.stats import t
+
+    half = float(t.ppf(0.5 + level / 2, n - 1)) * s / math.sqrt(n)
+    return m, m - half, m + half, n
+
+
+def proportion_ci(k: int, n: int, level: float = 0.95) -> tuple[float, float, float]:
+    """``(k / n, lo, hi)``: the Wilson score interval of a proportion (NaNs if ``n`` is 0).
+
+    >>> p, lo, hi = proportion_ci(0, 3)
+    >>> p, lo, round(hi, 3)
+    (0.0, 0.0, 0.561)
+    """
+    if not 0.0 < level < 1.0:
+        raise ValueError(f"level must be in (0, 1), got {level!r}")
+    if isinstance(k, bool) or isinstance(n, bool) or not 0 <= k <= n:
+        raise ValueError(f"need integers 0 <= k <= n, got k={k!r}, n={n!r}")
+    if n == 0:
+        return float("nan"), float("nan"), float("nan")
+    from scipy.stats import norm
+
+    z = float(norm.ppf(0.5 + level / 2))
+    p = k / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z / (1 + z * z / n) * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
+    return p, max(0.0, centre - half), min(1.0, centre + half)

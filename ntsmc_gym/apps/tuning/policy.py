@@ -51,6 +51,7 @@ import numpy as np
 
 from ntsmc_gym.apps.jobs import check_workers
 from ntsmc_gym.apps.outputs import check_output_path
+from ntsmc_gym.apps.registry import CONTROLLERS, GainRange
 from ntsmc_gym.optim import OptimizeResult
 
 from .checks import check_seconds, check_seed, check_seeds, resolve_config
@@ -66,49 +67,12 @@ FAILED_EPISODE_COST = 100.0
 CHATTERING_WEIGHT = 1e-4
 
 
-@dataclass(frozen=True)
-class GainRange:
-    """One tuned config field: ``low <= value <= high`` (its units); ``log``: searched in
-    log10 (decision variable ``log10(value)``), else linearly."""
-
-    field: str
-    low: float
-    high: float
-    log: bool = True
-
-    def bounds(self) -> tuple[float, float]:
-        """Range of the decision variable."""
-        if self.log:
-            return math.log10(self.low), math.log10(self.high)
-        return float(self.low), float(self.high)
-
-    def value(self, x: float) -> float:
-        """Decision variable -> field value."""
-        return float(10.0 ** x) if self.log else float(x)
-
-
-_OMEGA = GainRange("omega", 3.0, 100.0)
-_ZETA = GainRange("zeta", 0.3, 2.0, log=False)
-_K = GainRange("k", 1.0, 1000.0)
-
-#: policy name -> the fields it tunes (module docstring)
+#: policy name -> the fields it tunes (module docstring; read from the apps registry)
 SEARCH_SPACES: dict[str, tuple[GainRange, ...]] = {
-    "pd": (_OMEGA, _ZETA),
-    "ctc": (_OMEGA, _ZETA),
-    "smc": (GainRange("lam", 1.0, 100.0), _K, GainRange("phi", 0.01, 10.0)),
-    "ntsmc": (GainRange("beta", 1.0, 300.0), _K),
-    "ntsmc-sat": (GainRange("beta", 1.0, 300.0), _K, GainRange("phi", 1e-3, 0.5)),
-    "nn-ntsmc": (GainRange("beta", 2.0, 300.0), GainRange("k_s", 50.0, 5e4),
-                 GainRange("k_r", 0.1, 100.0), GainRange("gain", 1e4, 1e8),
-                 GainRange("nn_band", 2e-3, 0.2)),
-    "nn-off": (GainRange("beta", 2.0, 300.0), GainRange("k_s", 50.0, 5e4),
-               GainRange("k_r", 0.1, 100.0)),
-    "pid": (_OMEGA, _ZETA, GainRange("ki_ratio", 0.01, 1.0)),
-    "sta": (GainRange("lam", 1.0, 300.0), GainRange("k1", 0.1, 1000.0),
-            GainRange("k2", 1.0, 1e5)),
-}
+    e.name: e.search_space for e in CONTROLLERS.entries() if e.search_space}
 #: policies with no gains (not in :data:`SEARCH_SPACES`) -> why tune-policy refuses them
-UNTUNABLE: dict[str, str] = {"zero": "the zero-torque law has no gains"}
+UNTUNABLE: dict[str, str] = {
+    e.name: e.untunable for e in CONTROLLERS.entries() if e.untunable is not None}
 
 
 def _space(policy: str) -> tuple[GainRange, ...]:
@@ -122,10 +86,8 @@ def _space(policy: str) -> tuple[GainRange, ...]:
 
 def default_params(policy: str) -> dict[str, Any]:
     """The config defaults of the fields ``policy`` tunes."""
-    from ntsmc_gym.policies import POLICIES
-
     space = _space(policy)
-    defaults = POLICIES[policy][0].config_class()
+    defaults = CONTROLLERS[policy].config_class()
     return {g.field: getattr(defaults, g.field) for g in space}
 
 
@@ -135,7 +97,7 @@ class PolicyTuningConfig:
     field).
 
     Attributes:
-        policy: a name of :data:`SEARCH_SPACES` (= ``ntsmc_gym.policies.POLICIES``).
+        policy: a name of :data:`SEARCH_SPACES` (a tunable controller of the registry).
         scenario, observer, robot: of the training env (:func:`ntsmc_gym.rollout.make_env`);
             observer a name or a tuned-covariance ``.json`` path.
         budget: candidate evaluations (each one episode per seed), >= 4.
