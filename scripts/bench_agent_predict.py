@@ -5,9 +5,9 @@ Times, in one process and interleaved (so a loaded machine slows every variant a
 * ``predict``: SB3's ``model.predict(row, deterministic=True)``, what ``AgentPredictor``
   called before;
 * ``_predict``: the policy's own ``_predict`` under ``torch.no_grad()`` with SB3's
-  unscale/clip (the generic path of :class:`~ntsmc_gym.apps.training.agent.DeterministicAction`
+  unscale/clip (the generic path of :class:`~ntsmc_gym.apps.agents.agent.DeterministicAction`
   for a policy it does not know);
-* ``direct``: :class:`~ntsmc_gym.apps.training.agent.DeterministicAction`, what
+* ``direct``: :class:`~ntsmc_gym.apps.agents.agent.DeterministicAction`, what
   ``AgentPredictor`` calls now.
 
 Every variant's actions are checked equal to ``predict``'s, bit for bit, first. Reports the

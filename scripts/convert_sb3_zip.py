@@ -1,6 +1,6 @@
 """Convert SB3 ``.zip`` models of earlier versions to plain parts (``X.pt`` + ``X.json``).
 
-Each ``X.zip`` is read by the frozen legacy loader (:mod:`ntsmc_gym.apps.training.legacy`:
+Each ``X.zip`` is read by the frozen legacy loader (:mod:`ntsmc_gym.apps.agents.legacy`:
 no unpickling, every pickled field rebuilt from plain fields; ``--trust-checkpoint`` lets SB3
 unpickle what it refuses, for files you made), then written as ``X.pt`` (the policy's
 ``state_dict``, tensors only) and ``X.json`` (the record that rebuilds the model) beside it.
@@ -11,7 +11,7 @@ the ``train_config.json`` beside it. No retraining: the weights are copied.
 Every conversion is checked before anything is removed: the model rebuilt from the new
 files (``load_model``) gives the same actions as the legacy model, bit for bit, on
 ``--checks`` random observations, through SB3's ``predict`` and through the agent
-predictor's :class:`~ntsmc_gym.apps.training.agent.DeterministicAction`.
+predictor's :class:`~ntsmc_gym.apps.agents.agent.DeterministicAction`.
 
     python scripts/convert_sb3_zip.py runs/sac/model.zip runs/sac/checkpoints/step_30000.zip \\
         --train-state                      # keep them resumable (optimizer states)
@@ -67,7 +67,7 @@ def _observations(dim: int, n: int, seed: int) -> np.ndarray:
 
 def _check(old: Any, new: Any, obs: np.ndarray, name: str) -> np.ndarray:
     """The legacy model's actions on ``obs``, after checking the new model gives them too."""
-    from ntsmc_gym.apps.training.agent import DeterministicAction
+    from ntsmc_gym.apps.agents.agent import DeterministicAction
 
     fast = DeterministicAction(new)
     actions = []
@@ -87,10 +87,10 @@ def convert(zip_path: Path, *, train_state: bool, trust: bool, checks: int,
             seed: int) -> tuple[Path, dict[str, Any]]:
     """Write ``X.pt`` + ``X.json`` beside ``zip_path``; returns the new path and the
     reference (observations, actions)."""
-    from ntsmc_gym.apps.training.agent import agent_path, load_agent_spec, save_agent_spec
-    from ntsmc_gym.apps.training.checkpoints import load_model, write_model_files
-    from ntsmc_gym.apps.training.legacy import load_legacy_model
-    from ntsmc_gym.apps.training.manifest import update_manifest
+    from ntsmc_gym.apps.agents.agent import agent_path, load_agent_spec, save_agent_spec
+    from ntsmc_gym.apps.agents.checkpoints import load_model, write_model_files
+    from ntsmc_gym.apps.agents.legacy import load_legacy_model
+    from ntsmc_gym.apps.agents.manifest import update_manifest
 
     record = _train_config(zip_path)
     algo = _algo(zip_path)
@@ -152,8 +152,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="observations per model in --reference")
     args = p.parse_args(argv)
 
+    from ntsmc_gym.apps.agents.manifest import update_manifest
     from ntsmc_gym.apps.evaluation.predictors import BASELINE_DIR, RL_BASELINES, verify_baseline
-    from ntsmc_gym.apps.training.manifest import update_manifest
 
     zips = list(args.zips)
     if args.baselines:

@@ -64,9 +64,9 @@ def untrained_ppo_checkpoint(tmp_path_factory):
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
+    from ntsmc_gym.apps.agents.obs_stats import save_obs_stats
+    from ntsmc_gym.apps.agents.paths import obs_stats_path
     from ntsmc_gym.apps.training import make_env_fn
-    from ntsmc_gym.apps.training.obs_stats import save_obs_stats
-    from ntsmc_gym.apps.training.paths import obs_stats_path
 
     d = tmp_path_factory.mktemp("ppo")
     venv = VecNormalize(DummyVecEnv([make_env_fn({"scenario": "full", "episode_seconds": 0.1},

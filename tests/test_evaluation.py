@@ -187,8 +187,8 @@ def test_sb3_checkpoint_loads_normalizes_and_evaluates(sb3_checkpoint):
         pred = make_predictor(str(sb3_checkpoint), env)
         assert isinstance(pred, SB3Predictor) and pred.algo == "ppo"
         obs, _ = env.reset(seed=0)
-        from ntsmc_gym.apps.training.obs_stats import load_obs_stats
-        from ntsmc_gym.apps.training.paths import obs_stats_path
+        from ntsmc_gym.apps.agents.obs_stats import load_obs_stats
+        from ntsmc_gym.apps.agents.paths import obs_stats_path
 
         norm = load_obs_stats(obs_stats_path(sb3_checkpoint)).normalize(obs)
         assert not np.allclose(norm, obs)  # the statistics are applied
@@ -283,8 +283,7 @@ def test_paired_ratio_detects_a_real_difference_and_not_noise():
 
 
 def test_gains_resolution_tuned_default_and_directory(tmp_path):
-    from ntsmc_gym.apps.evaluation.predictors import gains_path, resolve_gains
-    from ntsmc_gym.apps.tuning.gains import save_gains
+    from ntsmc_gym.apps.gains import gains_path, resolve_gains, save_gains
 
     assert resolve_gains("pd", "puma560", "windy", "tuned") == ({}, "default")  # no file
     assert resolve_gains("ppo", "puma560", "full", "tuned") == ({}, "checkpoint")

@@ -184,3 +184,137 @@ def test_reference_pattern_itself():
               "src/" + "home/x", "/" + "workspace", "/nonexistent/arm.urdf"]
     assert all(OUTSIDE_REFERENCE.search(s) for s in hits)
     assert not any(OUTSIDE_REFERENCE.search(s) for s in misses)
+
+
+# ------------------------------------------------------------------ (f)
+def _module_index() -> dict[str, Path]:
+    return {_module_name(p): p for p in _package_modules()}
+
+
+def _ancestors(name: str) -> list[str]:
+    parts = name.split(".")
+    return [".".join(parts[:i]) for i in range(1, len(parts))]
+
+
+def import_graph(prefix: str = "ntsmc_gym.apps") -> dict[str, set[str]]:
+    """Module -> the package modules it imports (at module level or inside functions),
+    restricted to ``prefix``. Importing ``a.b.c`` also runs the packages ``a`` and ``a.b``;
+    a module's own enclosing packages are already being imported and add no edge."""
+    index = _module_index()
+    graph: dict[str, set[str]] = {}
+    for name, path in index.items():
+        if not name.startswith(prefix):
+            continue
+        own = set(_ancestors(name))
+        edges: set[str] = set()
+        for _, mod in _imported_modules(path):
+            while mod and mod not in index:
+                mod = mod.rpartition(".")[0]
+            if not mod:
+                continue
+            for target in [*_ancestors(mod), mod]:
+                if target != name and target not in own and target.startswith(prefix):
+                    edges.add(target)
+        graph[name] = edges
+    return graph
+
+
+def import_circles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """The strongly connected components with more than one module (Tarjan)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on: set[str] = set()
+    out: list[list[str]] = []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on.add(v)
+        for w in sorted(graph.get(v, ())):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                out.append(sorted(comp))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return out
+
+
+def test_no_import_circles_in_the_apps():
+    circles = import_circles(import_graph())
+    assert not circles, ("import circles in ntsmc_gym.apps (module-level and function-level "
+                         "imports; move the shared part below both):\n"
+                         + "\n".join(" <-> ".join(c) for c in circles))
+
+
+def test_the_circle_finder_finds_a_circle():
+    assert import_circles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
+    assert import_circles({"a": {"b"}, "b": set()}) == []
+
+
+# ------------------------------------------------------------------ (g)
+#: the package's own modules that import torch, SB3 or matplotlib when loaded: the only own
+#: modules imported inside functions (so that loading a command costs only what it uses)
+LAZY_OWN = {"ntsmc_gym.apps.evaluation.plots": "matplotlib",
+            "ntsmc_gym.apps.training.vec_adapter": "stable_baselines3",
+            "ntsmc_gym.apps.training.callbacks": "stable_baselines3"}
+#: imports inside functions in the apps, all third-party packages that are slow to import
+#: (torch, SB3, matplotlib, SciPy's submodules, Ray, ...) or optional, and :data:`LAZY_OWN`
+MAX_FUNCTION_IMPORTS = 60
+
+
+def _function_imports(path: Path) -> list[tuple[int, str]]:
+    """``(line, absolute module)`` of every import inside a function of ``path``."""
+    tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+    name = _module_name(path)
+    package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+    out = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
+            for sub in ast.walk(node):
+                if isinstance(sub, ast.Import):
+                    out.add((sub.lineno, sub.names[0].name))
+                elif isinstance(sub, ast.ImportFrom):
+                    mod = sub.module or ""
+                    if sub.level:
+                        base = package.split(".")
+                        base = base[: len(base) - (sub.level - 1)]
+                        mod = ".".join(base + ([sub.module] if sub.module else []))
+                        if not sub.module:  # ``from . import x``: the submodule x
+                            mod = f"{mod}.{sub.names[0].name}"
+                    out.add((sub.lineno, mod))
+    return sorted(out)
+
+
+def test_imports_inside_functions_are_few_and_third_party():
+    found = [(p, line, mod) for p in _package_modules() if APPS in p.parents
+             for line, mod in _function_imports(p)]
+    own = [f"{_rel(p)}:{line}: {mod}" for p, line, mod in found
+           if mod.startswith("ntsmc_gym") and mod not in LAZY_OWN]
+    assert not own, ("import the package's own modules at the top of the module (a circle "
+                     "is fixed by moving code, not by a late import):\n" + "\n".join(own))
+    assert len(found) <= MAX_FUNCTION_IMPORTS, f"{len(found)} imports inside functions"
+
+
+@pytest.mark.parametrize("module, heavy", sorted(LAZY_OWN.items()))
+def test_lazily_imported_own_modules_are_really_heavy(module, heavy):
+    path = _module_index()[module]
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    top = {a.name.split(".")[0] for n in tree.body if isinstance(n, ast.Import)
+           for a in n.names}
+    top |= {(n.module or "").split(".")[0] for n in tree.body if isinstance(n, ast.ImportFrom)}
+    assert heavy in top, f"{module} no longer imports {heavy} at load: import it at the top"

@@ -105,3 +105,85 @@ def test_the_report_groups_every_registered_kind():
     line = next(ln for ln in report.splitlines() if ln.startswith("- Policies by group"))
     assert "sanity (rows that bound the scale (doing nothing)): `zero`" in line
     assert "RL checkpoint: `my_agent`" in line
+
+
+# ------------------------------------------------------------------ resolve once, on the CLI
+TINY = ["--scenarios", "nominal", "--episodes", "1", "--episode-seconds", "0.1", "--workers",
+        "1", "--no-progress"]
+
+
+def test_an_agent_trained_on_another_robot_is_refused(tmp_path, capsys):
+    from ntsmc_gym.apps.cli import main
+
+    out = tmp_path / "mm"
+    assert main(["compare", "--robot", "ur5", "--policies", "pd,ppo", *TINY,
+                 "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "'ppo'" in err and "'puma560'" in err and "'ur5'" in err
+    assert "--allow-agent-mismatch" in err and not out.exists()
+    assert main(["compare", "--robot", "ur5", "--policies", "pd,ppo", *TINY,
+                 "--allow-agent-mismatch", "--out", str(out)]) == 0
+    assert "**Warning:** agent 'ppo' was trained on robot 'puma560'" in (
+        out / "report.md").read_text()
+    data = json.loads((out / "results.json").read_text())
+    assert data["resolved"]["warnings"]
+
+
+def test_env_options_reach_the_episodes_and_the_results(tmp_path, capsys):
+    from ntsmc_gym.apps.cli import main
+
+    out = tmp_path / "env"
+    assert main(["compare", "--policies", "pd", *TINY, "--env", "dist_step=0.05",
+                 "--env", "payload_mass=2", "--out", str(out)]) == 0
+    data = json.loads((out / "results.json").read_text())
+    assert data["settings"]["env_options"] == {"dist_step": 0.05, "payload_mass": 2}
+    assert data["resolved"]["env"]["nominal"]["payload_mass"] == 2
+    assert data["resolved"]["cells"][0]["gains_source"] == "default"
+    report = (out / "report.md").read_text()
+    assert "`dist_step=0.05`, `payload_mass=2`" in report
+    # the knob changes the episode: a 2 kg payload moves pd's error on nominal
+    plain = tmp_path / "plain"
+    assert main(["compare", "--policies", "pd", *TINY, "--out", str(plain)]) == 0
+    rmse = [json.loads((d / "results.json").read_text())["rows"][0]["rmse"]
+            for d in (out, plain)]
+    assert rmse[0] != rmse[1]
+
+
+@pytest.mark.parametrize("option, message", [
+    ("payload_mass=-1", "--env payload_mass=-1: payload_mass"),
+    ("payload_mas=1", "unknown environment knob 'payload_mas'"),
+    ("robot=ur5", "use --robot"),
+    ("dist_step", "expected KNOB=VALUE"),
+])
+def test_a_bad_env_option_exits_2_naming_the_knob(tmp_path, capsys, option, message):
+    from ntsmc_gym.apps.cli import main
+
+    try:
+        code = main(["compare", "--policies", "pd", *TINY, "--env", option,
+                     "--out", str(tmp_path / "x")])
+    except SystemExit as exc:  # argparse's own errors
+        code = exc.code
+    assert code == 2
+    assert message in capsys.readouterr().err
+
+
+def test_every_cell_is_resolved_once_in_the_parent(monkeypatch):
+    from ntsmc_gym.apps.evaluation import resolved as RES
+    from ntsmc_gym.apps.evaluation.episodes import EpisodeTask, EvalSettings
+
+    settings = EvalSettings(episode_seconds=0.1)
+    run = RES.resolve_run(["pd", "ppo"], ["nominal", "full"], [0, 1], settings)
+    assert [(c.name, c.scenario) for c in run.cells] == [
+        ("pd", "nominal"), ("ppo", "nominal"), ("pd", "full"), ("ppo", "full")]
+    pd_full = run.cell("pd", "full")
+    assert pd_full.gains_source == "puma560_full_pd.json" and pd_full.params
+    ppo = run.cell("ppo", "nominal")
+    assert ppo.kind == "agent" and len(ppo.sha256) == 64
+    assert dict(ppo.trained_on) == {"robot": "puma560", "scenario": "full",
+                                    "observer": "adaptive"}
+    calls = []
+    monkeypatch.setattr(RES, "resolve_policy", lambda *a: calls.append(a))
+    task = EpisodeTask(pd_full, "full", 3, settings)
+    assert task.policy is pd_full and calls == []
+    with pytest.raises(ValueError, match="resolved for scenario 'full'"):
+        EpisodeTask(pd_full, "nominal", 3, settings)

@@ -350,7 +350,7 @@ def test_shipped_agents_verify_and_run(name):
 def _rewrite_record(model: Path, **changes) -> None:
     """Change fields of ``model``'s record ``X.json`` (as an attacker controlling both files
     can: the weights' SHA-256 is updated to the weights file now beside it)."""
-    from ntsmc_gym.apps.training.manifest import sha256
+    from ntsmc_gym.apps.agents.manifest import sha256
 
     path = model_record_path(model)
     record = json.loads(path.read_text())
@@ -460,7 +460,7 @@ def test_weights_and_record_belong_together(residual_run, tmp_path):
 def _spaces(low, high, dim=5):
     from gymnasium import spaces
 
-    from ntsmc_gym.apps.training.checkpoints import SpacesOnly
+    from ntsmc_gym.apps.agents.checkpoints import SpacesOnly
 
     return SpacesOnly(spaces.Box(-np.inf, np.inf, (dim,), np.float32),
                        spaces.Box(np.array(low, np.float32), np.array(high, np.float32)))

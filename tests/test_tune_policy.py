@@ -112,7 +112,7 @@ def test_terminated_episode_gets_the_penalty(monkeypatch) -> None:
         tr.terminated = True
         return tr
 
-    monkeypatch.setattr("ntsmc_gym.rollout.rollout", terminating)
+    monkeypatch.setattr("ntsmc_gym.apps.tuning.policy.rollout", terminating)
     assert cost.evaluate(default_params("pd")) == FAILED_EPISODE_COST
     monkeypatch.undo()
     assert cost.evaluate(default_params("pd")) < 0.1

@@ -24,13 +24,13 @@ from ntsmc_gym.apps.errors import UserError
 __all__ = ["build_parser", "main"]
 
 
-def _modules() -> list[ModuleType]:
-    modules = [importlib.import_module(f"ntsmc_gym.apps.commands.{m}") for m in COMMANDS.values()]
-    for name, module in zip(COMMANDS, modules, strict=True):
-        if module.NAME != name:
-            raise RuntimeError(f"command module {module.__name__} declares {module.NAME!r}, "
-                               f"registered as {name!r}")
-    return modules
+def _module(name: str) -> ModuleType:
+    """The module of subcommand ``name`` (imported now: each command imports its own stack)."""
+    module = importlib.import_module(f"ntsmc_gym.apps.commands.{COMMANDS[name][0]}")
+    if module.NAME != name:
+        raise RuntimeError(f"command module {module.__name__} declares {module.NAME!r}, "
+                           f"registered as {name!r}")
+    return module
 
 
 class _Parser(argparse.ArgumentParser):
@@ -43,8 +43,18 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"ntsmc-gym: error: {command + ': ' if command else ''}{message}\n")
 
 
-def build_parser() -> tuple[argparse.ArgumentParser, dict[str, ModuleType]]:
-    """The parser and ``{subcommand: module}``."""
+def _command_in(argv: Sequence[str]) -> str | None:
+    """The subcommand ``argv`` names (its first word that is not an option), if any."""
+    for word in argv:
+        if not word.startswith("-"):
+            return word if word in COMMANDS else None
+    return None
+
+
+def build_parser(only: str | None = None
+                 ) -> tuple[argparse.ArgumentParser, dict[str, ModuleType]]:
+    """The parser and ``{subcommand: module}``: every subcommand's options, or with ``only``
+    just that one's (the others are listed with their help but not imported)."""
     parser = _Parser(
         prog="ntsmc-gym",
         description="NN-NTSMC, classical controllers and SB3 baselines on a simulated 6-DOF arm "
@@ -54,10 +64,12 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, ModuleType]]:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
     by_name = {}
-    for module in _modules():
-        p = sub.add_parser(module.NAME, help=module.HELP, description=module.HELP)
-        module.add_arguments(p)
-        by_name[module.NAME] = module
+    for name, (_, help_text) in COMMANDS.items():
+        p = sub.add_parser(name, help=help_text, description=help_text)
+        if only is None or name == only:
+            module = _module(name)
+            module.add_arguments(p)
+            by_name[name] = module
     return parser, by_name
 
 
@@ -65,7 +77,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit code."""
     argv = list(sys.argv[1:] if argv is None else argv)
     try:
-        parser, commands = build_parser()
+        parser, commands = build_parser(only=_command_in(argv) or "")
         args = parser.parse_args(argv)  # argparse itself exits with 2 on bad syntax
         args.argv = argv
         return int(commands[args.command].run(args) or 0)

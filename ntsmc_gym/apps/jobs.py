@@ -21,6 +21,7 @@ import signal
 from collections.abc import Callable, Iterable
 from typing import Any, TypeVar
 
+from .ray_backend import RayPool, check_address
 from .signals import children_ignore_sigint, unblock_sigint
 
 __all__ = ["BACKENDS", "JobPool", "check_backend", "check_workers", "make_pool", "run_jobs"]
@@ -119,7 +120,6 @@ def check_backend(backend: object, address: object = None) -> tuple[str, str | N
         raise ValueError(f"backend={backend!r}: expected one of {list(BACKENDS)}")
     if address is not None and backend != "ray":
         raise ValueError(f"address={address!r} needs backend 'ray' (got {backend!r})")
-    from .ray_backend import check_address
 
     return str(backend), check_address(address)
 
@@ -131,8 +131,6 @@ def make_pool(workers: int | None = 1, backend: str = "local", address: str | No
     local Ray, ``None`` = all; ``ray_options`` such as ``task_cpus``)."""
     backend, address = check_backend(backend, address)
     if backend == "ray":
-        from .ray_backend import RayPool
-
         return RayPool(None if workers is None else check_workers(workers), address,
                        **ray_options)
     return JobPool(1 if workers is None else workers)

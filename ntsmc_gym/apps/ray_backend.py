@@ -34,6 +34,7 @@ from collections.abc import Callable, Iterable
 from types import ModuleType
 from typing import Any, TypeVar
 
+from ntsmc_gym import PACKAGE_DIR
 from ntsmc_gym.apps.errors import UserError
 
 __all__ = ["INSTALL_HINT", "SHIP_ENV_VAR", "RayPool", "TaskFailed", "check_address",
@@ -109,7 +110,6 @@ def cluster_runtime_env() -> dict[str, Any] | None:
     environment variable :data:`SHIP_ENV_VAR` is ``0``."""
     if os.environ.get(SHIP_ENV_VAR, "1").strip() == "0":
         return None
-    from ntsmc_gym import PACKAGE_DIR
 
     return {"py_modules": [str(PACKAGE_DIR)], "excludes": ["__pycache__", "*.pyc"]}
 

@@ -10,7 +10,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.signal import lfilter
 
 from ntsmc_gym.envs.knobs import check_fields, documented, knob, number, span, vector
 
@@ -85,6 +84,8 @@ class JointDisturbance:
         if c.dist_step > 0:
             tau = tau + (times[:, None] >= c.dist_step_time) * self.step
         if c.dist_ou > 0:
+            from scipy.signal import lfilter  # scipy.signal takes ~1 s to import: on first use
+
             kicks = self._ou_kick * self.rng.standard_normal((k, n))
             ou = lfilter([1.0], [1.0, -self._ou_decay], kicks, axis=0,
                          zi=(self._ou_decay * self.ou)[None, :])[0]

@@ -23,6 +23,7 @@ from __future__ import annotations
 import argparse
 import time
 
+import gymnasium as gym
 import numpy as np
 
 import ntsmc_gym
@@ -102,7 +103,6 @@ def _env_rate(robot: str, scenario: str, physics_freq: int, steps: int) -> float
 def _vector_rate(robot: str, scenario: str, physics_freq: int, steps: int, batch: int) -> float:
     """Arm-steps per second of ``ArmTrackingVectorEnv.step`` with ``batch`` rows (the reset
     is not timed): ``steps`` arm-steps in all, ``steps / batch`` batched steps."""
-    import gymnasium as gym
 
 
     calls = max(1, steps // batch)

@@ -40,6 +40,7 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+from gymnasium.vector import VectorWrapper
 
 import ntsmc_gym
 from ntsmc_gym.apps.commands._common import RATE, REPEATS, TIMED_STEPS
@@ -60,7 +61,6 @@ _clock = time.process_time  # CPU time of this process (see the module doc)
 def _vector_stack(robot: str, scenario: str, observer: str, batch: int, steps: int,
                   control_freq: int) -> tuple[Any, Any, Any]:
     """``(observed vector env, timed inner vector env, raw vector env)``."""
-    from gymnasium.vector import VectorWrapper
 
 
     venv = gym.make_vec(ntsmc_gym.ENV_ID, num_envs=batch, vectorization_mode="vector_entry_point",

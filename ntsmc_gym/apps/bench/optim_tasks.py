@@ -28,7 +28,9 @@ import numpy as np
 
 from ntsmc_gym.apps.commands._common import EPISODE_SECONDS, SEED, WORKERS, Ranged, UniqueList
 from ntsmc_gym.apps.outputs import atomic_write_json, atomic_write_text, check_output_path
+from ntsmc_gym.apps.tuning import CovarianceParameterization, UKFTuningCost, record_episodes
 from ntsmc_gym.apps.tuning.checks import check_seeds, parse_seeds
+from ntsmc_gym.apps.tuning.policy import PolicyTuningConfig, PolicyTuningCost, default_params
 from ntsmc_gym.apps.tuning.search import default_agents, population_search
 
 from .report import emit
@@ -56,12 +58,6 @@ def build_task(name: str, train_seeds: Sequence[int], heldout_seeds: Sequence[in
                seconds: float, observer: str = "fd") -> TaskSetup:
     """Record / set up task ``name`` (``"ukf"`` or ``"policy"``); ``ValueError`` otherwise."""
     if name == "ukf":
-        from ntsmc_gym.apps.tuning import (
-            CovarianceParameterization,
-            UKFTuningCost,
-            record_episodes,
-        )
-
         train = record_episodes(list(train_seeds), "puma560", "noise", seconds)
         held = record_episodes(list(heldout_seeds), "puma560", "noise", seconds)
         param = CovarianceParameterization.for_spec(train[0].spec, "arm")
@@ -72,12 +68,6 @@ def build_task(name: str, train_seeds: Sequence[int], heldout_seeds: Sequence[in
             f"{seconds:g} s, training seeds {list(train_seeds)}, held-out seeds "
             f"{list(heldout_seeds)}")
     if name == "policy":
-        from ntsmc_gym.apps.tuning.policy import (
-            PolicyTuningConfig,
-            PolicyTuningCost,
-            default_params,
-        )
-
         def config(seeds: Sequence[int]) -> PolicyTuningConfig:
             return PolicyTuningConfig(policy="pd", scenario="full", observer=observer,
                                       seeds=tuple(seeds), episode_seconds=seconds, budget=4)

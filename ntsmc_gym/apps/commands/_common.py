@@ -10,6 +10,8 @@ import shlex
 from collections.abc import Callable, Sequence
 from typing import Any
 
+from ntsmc_gym.apps.errors import UserError, user_errors
+from ntsmc_gym.apps.jobs import check_backend
 from ntsmc_gym.apps.limits import (
     DEFAULT_BATCH,
     MAX_BATCH_SECONDS,
@@ -18,7 +20,9 @@ from ntsmc_gym.apps.limits import (
     max_n_envs,
     max_workers,
 )
+from ntsmc_gym.apps.ray_backend import import_ray
 from ntsmc_gym.apps.registry import AGENTS, CONTROLLERS, OBSERVERS, ROBOTS, SCENARIOS
+from ntsmc_gym.envs.scenarios import FLAT_KNOBS, ArmTrackingConfig
 
 __all__ = ["ACTION_REPEAT", "BATCH", "BUDGET", "DELTA", "EPISODES", "EPISODE_SECONDS", "MAX_SEEDS",
            "N_ENVS", "RATE", "REPEATS", "SEED", "STEP_COUNT", "TIMED_STEPS", "TIMESTEPS",
@@ -238,13 +242,9 @@ def backend_options(args: argparse.Namespace) -> dict[str, Any]:
     """``{"backend": ..., "address": ...}`` of ``args``, checked before any work:
     :class:`~ntsmc_gym.apps.errors.UserError` for a bad address, ``--address`` without
     ``--backend ray``, or ``--backend ray`` without Ray installed (saying how to install it)."""
-    from ntsmc_gym.apps.errors import user_errors
-    from ntsmc_gym.apps.jobs import check_backend
 
     backend, address = user_errors(check_backend, args.backend, args.address)
     if backend == "ray":
-        from ntsmc_gym.apps.ray_backend import import_ray
-
         import_ray()
     return {"backend": backend, "address": address}
 
@@ -273,7 +273,6 @@ def env_option(text: str) -> tuple[str, Any]:
     :data:`ntsmc_gym.envs.scenarios.FLAT_KNOBS`; VALUE is JSON (``0.05``, ``true``,
     ``[0.001, 0.003]``), else a comma-separated pair of numbers (a range, ``0.001,0.003``),
     else a plain string. The value itself is checked by :func:`env_options`."""
-    from ntsmc_gym.envs.scenarios import FLAT_KNOBS
 
     name, sep, value = text.partition("=")
     name = name.strip()
@@ -314,8 +313,6 @@ def env_options(pairs: Sequence[tuple[str, Any]], scenarios: Sequence[str],
     work): :class:`~ntsmc_gym.apps.errors.UserError` naming the knob and value for a bad
     value, a knob given twice, or one in ``reserved`` (set by another option of this
     command)."""
-    from ntsmc_gym.apps.errors import UserError
-    from ntsmc_gym.envs.scenarios import ArmTrackingConfig
 
     seen: dict[str, Any] = {}
     for name, value in pairs:

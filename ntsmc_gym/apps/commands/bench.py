@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import argparse
 
+from ntsmc_gym.apps import bench
 from ntsmc_gym.apps.errors import UserError
 
+from . import COMMANDS
+
 NAME = "bench"
-HELP = "list the benchmarks, or run one: ntsmc-gym bench NAME [its options]"
-
-
+HELP = COMMANDS[NAME][1]
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("name", nargs="?", default=None, metavar="NAME",
                    help="benchmark to run (omit to list them)")
@@ -18,8 +19,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ntsmc_gym.apps import bench
-
     if args.name is None:
         print(bench.listing())
         return 0

@@ -6,8 +6,13 @@ import argparse
 import os
 
 from ntsmc_gym.apps.errors import user_errors
+from ntsmc_gym.apps.evaluation import EvalSettings, compare_command
+from ntsmc_gym.apps.evaluation.predictors import set_trust_checkpoints
+from ntsmc_gym.apps.evaluation.runs import check_inputs
+from ntsmc_gym.apps.outputs import OutputSet
 from ntsmc_gym.apps.registry import AGENTS, CONTROLLERS, SCENARIOS
 
+from . import COMMANDS
 from ._common import (
     EPISODES,
     add_agent_arguments,
@@ -25,8 +30,7 @@ from ._common import (
 )
 
 NAME = "compare"
-HELP = "every policy on every scenario with the same seeds (Markdown report, plots)"
-
+HELP = COMMANDS[NAME][1]
 #: every controller and the pure RL agents (the residual agents on request)
 DEFAULT_POLICIES = ",".join([*CONTROLLERS, *(a.name for a in AGENTS.entries() if not a.base)])
 DEFAULT_SCENARIOS = ",".join(SCENARIOS)
@@ -55,15 +59,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ntsmc_gym.apps.evaluation import EvalSettings, compare_command
-    from ntsmc_gym.apps.evaluation.runs import check_inputs
-    from ntsmc_gym.apps.outputs import OutputSet
-
     episodes = args.episodes if args.episodes is not None else (2 if args.quick else 5)
     seconds = args.episode_seconds
     if seconds is None and args.quick:
         seconds = 2.0
-    from ntsmc_gym.apps.evaluation.predictors import set_trust_checkpoints
 
     set_trust_checkpoints(args.trust_checkpoint)
     opts = backend_options(args)  # --backend/--address, checked before any work

@@ -19,8 +19,16 @@ import argparse
 from pathlib import Path
 
 from ntsmc_gym.apps.errors import UserError, user_errors
+from ntsmc_gym.apps.evaluation import EvalSettings
+from ntsmc_gym.apps.evaluation.estimator_study import estimator_study, estimator_study_markdown
+from ntsmc_gym.apps.evaluation.runs import check_inputs, progress_bar
 from ntsmc_gym.apps.limits import DEFAULT_BATCH
+from ntsmc_gym.apps.outputs import atomic_write_json, atomic_write_text, check_output_path
+from ntsmc_gym.apps.provenance import provenance, provenance_text
+from ntsmc_gym.apps.tuning import tuned_path
+from ntsmc_gym.apps.tuning.estimators import check_comparison, compare_estimators, comparison_table
 
+from . import COMMANDS
 from ._common import (
     BATCH,
     EPISODE_SECONDS,
@@ -37,8 +45,7 @@ from ._common import (
 from .tune_ukf import SeedGroups, distinct_seeds, seed_list
 
 NAME = "compare-estimators"
-HELP = "compare a tuned UKF with the adaptive, oracle and mis-scaled filters"
-
+HELP = COMMANDS[NAME][1]
 #: factor of the mis-scaled rows (a tuned variance times 1e6 is still a sane variance)
 OFF_FACTOR = Ranged(float, 1.0, 1e6, lo_open=True)
 DEFAULT_OFF_FACTOR = 100.0
@@ -102,21 +109,12 @@ def parse_also(items: list[str]) -> dict[str, str]:
 
 def _software_line(prov: dict) -> str:
     """The Markdown file's closing line: what produced it (:mod:`ntsmc_gym.apps.provenance`)."""
-    from ntsmc_gym.apps.provenance import provenance_text
 
     return f"\nSoftware: {provenance_text(prov)}.\n"
 
 
 def run(args: argparse.Namespace) -> int:
     """Validate every option, record and replay, print (and write) the table; 0 on success."""
-    from ntsmc_gym.apps.outputs import atomic_write_json, atomic_write_text, check_output_path
-    from ntsmc_gym.apps.provenance import provenance
-    from ntsmc_gym.apps.tuning import tuned_path
-    from ntsmc_gym.apps.tuning.estimators import (
-        check_comparison,
-        compare_estimators,
-        comparison_table,
-    )
 
     if args.closed_loop:
         return run_closed_loop(args)
@@ -156,14 +154,6 @@ def run(args: argparse.Namespace) -> int:
 
 def run_closed_loop(args: argparse.Namespace) -> int:
     """``--closed-loop``: every estimator row under every policy and scenario; 0 on success."""
-    from ntsmc_gym.apps.evaluation import EvalSettings
-    from ntsmc_gym.apps.evaluation.estimator_study import (
-        estimator_study,
-        estimator_study_markdown,
-    )
-    from ntsmc_gym.apps.evaluation.runs import check_inputs, progress_bar
-    from ntsmc_gym.apps.outputs import atomic_write_json, atomic_write_text, check_output_path
-    from ntsmc_gym.apps.provenance import provenance
 
     if args.tuned is not None or args.also:
         raise UserError("--closed-loop uses the shipped tuned files of each scenario; "

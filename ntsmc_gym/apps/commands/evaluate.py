@@ -5,7 +5,12 @@ from __future__ import annotations
 import argparse
 
 from ntsmc_gym.apps.errors import user_errors
+from ntsmc_gym.apps.evaluation import EvalSettings, evaluate_command
+from ntsmc_gym.apps.evaluation.predictors import set_trust_checkpoints
+from ntsmc_gym.apps.evaluation.runs import check_inputs
+from ntsmc_gym.apps.outputs import OutputSet
 
+from . import COMMANDS
 from ._common import (
     EPISODES,
     add_agent_arguments,
@@ -23,9 +28,7 @@ from ._common import (
 )
 
 NAME = "evaluate"
-HELP = "run one policy over seeds on one scenario (table, report, plots)"
-
-
+HELP = COMMANDS[NAME][1]
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--policy", required=True, help=policy_help())
     p.add_argument("--observer", default="adaptive", help=observer_help())
@@ -44,11 +47,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ntsmc_gym.apps.evaluation import EvalSettings, evaluate_command
-    from ntsmc_gym.apps.evaluation.predictors import set_trust_checkpoints
-    from ntsmc_gym.apps.evaluation.runs import check_inputs
-    from ntsmc_gym.apps.outputs import OutputSet
-
     set_trust_checkpoints(args.trust_checkpoint)
     opts = backend_options(args)  # --backend/--address, checked before any work
     settings = user_errors(EvalSettings, robot=args.robot, observer=args.observer,

@@ -5,11 +5,12 @@ from __future__ import annotations
 import argparse
 
 from ntsmc_gym.apps.errors import UserError, user_errors
+from ntsmc_gym.apps.training import baselines_table, prepare_export, write_export
+
+from . import COMMANDS
 
 NAME = "export-baseline"
-HELP = "copy a training run's model (for inference) and statistics to a baseline directory"
-
-
+HELP = COMMANDS[NAME][1]
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("run_dir", nargs="?", default=None, metavar="RUN_DIR",
                    help="the training run's output directory (ntsmc-gym train --out)")
@@ -27,8 +28,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ntsmc_gym.apps.training import baselines_table, prepare_export, write_export
-
     if args.table:
         if args.run_dir is not None or args.dest is not None or args.into_package:
             raise UserError("--table takes no RUN_DIR, --dest or --into-package")

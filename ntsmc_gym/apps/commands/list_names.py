@@ -6,9 +6,10 @@ import argparse
 
 from ntsmc_gym.apps.registry import AGENTS, CONTROLLERS, FAMILIES, OBSERVERS, ROBOTS, SCENARIOS
 
-NAME = "list"
-HELP = "the controllers, RL agents, observers, scenarios and robots, with what each is"
+from . import COMMANDS
 
+NAME = "list"
+HELP = COMMANDS[NAME][1]
 _TABLES = ("controllers", "agents", "observers", "scenarios", "robots")
 
 

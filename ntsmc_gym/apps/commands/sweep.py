@@ -18,6 +18,7 @@ from ntsmc_gym.apps.evaluation.sweep import (
 from ntsmc_gym.apps.outputs import OutputSet
 from ntsmc_gym.envs.scenarios import SCENARIOS
 
+from . import COMMANDS
 from ._common import (
     EPISODES,
     _short,
@@ -37,8 +38,7 @@ from ._common import (
 )
 
 NAME = "sweep"
-HELP = "one knob over a list of values for every policy: robustness curves, breaking points"
-
+HELP = COMMANDS[NAME][1]
 DEFAULT_POLICIES = "pd,ctc,nn-ntsmc"
 #: the longest value of ``--values`` (a number or a:b as typed)
 MAX_VALUE_CHARS = 40

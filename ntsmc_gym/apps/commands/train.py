@@ -7,7 +7,13 @@ import json
 from typing import TYPE_CHECKING, Any
 
 from ntsmc_gym.apps.errors import UserError, user_errors
+from ntsmc_gym.apps.training import TrainConfig, check_inputs, train
+from ntsmc_gym.apps.training.config import HYPERPARAMS, check_hyperparam
+from ntsmc_gym.apps.training.sweep import seed_configs, train_seeds
+from ntsmc_gym.wrappers import TrackingConfig
+from ntsmc_gym.wrappers.reward import TrackingRewardConfig
 
+from . import COMMANDS
 from ._common import (
     ACTION_REPEAT,
     EPISODE_SECONDS,
@@ -32,8 +38,7 @@ if TYPE_CHECKING:
     from ntsmc_gym.apps.training import TrainConfig
 
 NAME = "train"
-HELP = "train an SB3 baseline (PPO, SAC, TD3; pure torque or residual on a controller)"
-
+HELP = COMMANDS[NAME][1]
 #: the env's reward knobs and the residual authority, as the CLI accepts them
 REWARD_ERROR_SCALE = Ranged(float, 0.0, 10.0, lo_open=True, unit="rad")
 REWARD_EFFORT_WEIGHT = Ranged(float, 0.0, 100.0)
@@ -154,8 +159,6 @@ def _check_combinations(args: argparse.Namespace) -> None:
 
 
 def _check_hyperparams(algo: str, pairs: dict[str, object]) -> None:
-    from ntsmc_gym.apps.training.config import check_hyperparam
-
     for name, value in pairs.items():
         try:
             check_hyperparam(algo, name, value)
@@ -167,8 +170,6 @@ def _check_agent_options(tracking: dict[str, object], reward: dict[str, object],
                          gamma: object) -> None:
     """``--tracking`` and ``--reward`` values through their wrappers' own checks
     (:class:`UserError` naming the flag and the option)."""
-    from ntsmc_gym.wrappers import TrackingConfig
-    from ntsmc_gym.wrappers.reward import TrackingRewardConfig
 
     for name, value in tracking.items():
         if name not in TrackingConfig.__dataclass_fields__:
@@ -193,9 +194,6 @@ def _check_agent_options(tracking: dict[str, object], reward: dict[str, object],
 
 
 def run(args: argparse.Namespace) -> int:
-    from ntsmc_gym.apps.training import TrainConfig, check_inputs, train
-    from ntsmc_gym.apps.training.config import HYPERPARAMS
-
     _check_combinations(args)
     hyperparams = _options(args.hyperparam, "--hyperparam")
     _check_hyperparams(args.algo, hyperparams)
@@ -244,8 +242,6 @@ def run(args: argparse.Namespace) -> int:
 
 def _run_seeds(cfg: TrainConfig, seeds: tuple[int, ...], opts: dict[str, Any]) -> int:
     """``--seeds``: every run checked first, then one training per seed."""
-    from ntsmc_gym.apps.training.sweep import seed_configs, train_seeds
-    from ntsmc_gym.apps.training.train import check_inputs
 
     for c in user_errors(seed_configs, cfg, list(seeds)):
         user_errors(check_inputs, c)

@@ -2,7 +2,7 @@
 
 ``ntsmc-gym tune-policy --policy ctc --scenario full --observer adaptive --budget 60
 --episode-seeds 1000,1001,1002 --episode-seconds 2 --workers 1 --out gains.json`` writes a
-gains file (:mod:`ntsmc_gym.apps.tuning.gains`). Search spaces and cost:
+gains file (:mod:`ntsmc_gym.apps.gains`). Search spaces and cost:
 :mod:`ntsmc_gym.apps.tuning.policy`. Evaluate the gains on other seeds than ``--episode-seeds``.
 """
 
@@ -12,8 +12,11 @@ import argparse
 import sys
 
 from ntsmc_gym.apps.errors import UserError, user_errors
+from ntsmc_gym.apps.outputs import check_output_path
 from ntsmc_gym.apps.registry import CONTROLLERS
+from ntsmc_gym.apps.tuning.policy import PolicyTuningConfig, check_policy_setup, tune_policy
 
+from . import COMMANDS
 from ._common import (
     BUDGET,
     EPISODE_SECONDS,
@@ -44,9 +47,7 @@ from .tune_ukf import (
 CHATTERING_WEIGHT = Ranged(float, 0.0, 1.0, unit="rad·s")
 
 NAME = "tune-policy"
-HELP = "tune a controller's gains with MCSS on training seeds"
-
-
+HELP = COMMANDS[NAME][1]
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The options of ``tune-policy``."""
     parser.add_argument("--policy", required=True,
@@ -86,12 +87,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Validate every option, tune, write ``--out``, print a summary; 0 on success."""
-    from ntsmc_gym.apps.outputs import check_output_path
-    from ntsmc_gym.apps.tuning.policy import (
-        PolicyTuningConfig,
-        check_policy_setup,
-        tune_policy,
-    )
 
     config = user_errors(
         PolicyTuningConfig, policy=args.policy, scenario=args.scenario,

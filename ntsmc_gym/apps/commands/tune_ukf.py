@@ -12,7 +12,11 @@ import argparse
 import sys
 
 from ntsmc_gym.apps.errors import UserError, user_errors
+from ntsmc_gym.apps.outputs import check_output_path
+from ntsmc_gym.apps.tuning.checks import parse_seeds
+from ntsmc_gym.apps.tuning.ukf import UKFTuningConfig, check_ukf_setup, tune_ukf
 
+from . import COMMANDS
 from ._common import (
     BUDGET,
     EPISODE_SECONDS,
@@ -29,12 +33,9 @@ from ._common import (
 )
 
 NAME = "tune-ukf"
-HELP = "tune the UKF's Q/R with MCSS on recorded episodes"
-
-
+HELP = COMMANDS[NAME][1]
 def seed_list(text: str) -> tuple[int, ...]:
     """argparse type: ``"0,1,2"``, ``"100-109"`` or ``"5"`` -> seeds."""
-    from ntsmc_gym.apps.tuning.checks import parse_seeds
 
     try:
         return parse_seeds(text)
@@ -136,8 +137,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Validate every option, tune, write ``--out``, print a summary; 0 on success."""
-    from ntsmc_gym.apps.outputs import check_output_path
-    from ntsmc_gym.apps.tuning.ukf import UKFTuningConfig, check_ukf_setup, tune_ukf
 
     config = user_errors(
         UKFTuningConfig, scenario=args.scenario, budget=args.budget,

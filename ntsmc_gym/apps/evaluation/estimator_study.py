@@ -24,6 +24,8 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from typing import Any
 
+from ntsmc_gym.apps.tuning.ukf import tuned_path
+
 from .episodes import DEFAULT_BATCH, EpisodeTask, EvalSettings, run_tasks
 from .stats import summarize
 
@@ -37,7 +39,6 @@ STUDY_METRICS = ("rmse", "est_rmse_q", "est_bias_q", "est_rmse_dq", "est_bias_dq
 def estimator_rows(robot: str, scenario: str) -> dict[str, str]:
     """Row name -> observer (a ``make_observer`` name or a shipped tuned file) for
     ``scenario`` (module docstring)."""
-    from ntsmc_gym.apps.tuning.ukf import tuned_path
 
     rows: dict[str, str] = {}
     fixed = tuned_path(robot, scenario)

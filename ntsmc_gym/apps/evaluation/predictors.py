@@ -9,14 +9,14 @@
   (``X_obs_stats.json``) applied to every observation before the network.
 
 A model with an agent record beside it (``X_agent.json``, every model trained by this
-version) runs as :class:`~ntsmc_gym.apps.training.agent.AgentPredictor` on the observed env:
+version) runs as :class:`~ntsmc_gym.apps.agents.agent.AgentPredictor` on the observed env:
 its tracking observation, action repeat and residual base (with the gains recorded at
 training time) are applied inside the predictor, so ``compare --policies pd,sac-residual``
 just works. A model without one is a legacy raw-observation model (:class:`SB3Predictor`).
 
 Loading never executes code from the files: the statistics, agent and model records are
 JSON, the weights are read with ``torch.load(weights_only=True)`` (tensors only) by
-:func:`ntsmc_gym.apps.training.checkpoints.load_model`, which builds the SB3 model from its
+:func:`ntsmc_gym.apps.agents.checkpoints.load_model`, which builds the SB3 model from its
 record, and every shipped file is checked against ``ntsmc_gym/baselines/MANIFEST.json``
 (SHA-256) first. A legacy SB3 ``.zip`` is read without unpickling by the frozen legacy
 loader; only an explicit ``--trust-checkpoint`` (environment variable :data:`TRUST_ENV` =
@@ -34,7 +34,14 @@ from typing import Any
 
 import numpy as np
 
+from ntsmc_gym.apps.agents.agent import AgentPredictor, agent_path, load_agent_spec
+from ntsmc_gym.apps.agents.checkpoints import checkpoint_info, load_model
+from ntsmc_gym.apps.agents.manifest import MANIFEST, _read, check_shipped
+from ntsmc_gym.apps.agents.obs_stats import load_obs_stats, load_trusted_vecnormalize
+from ntsmc_gym.apps.agents.paths import model_stem, obs_stats_path
+from ntsmc_gym.apps.gains import gains_path, resolve_gains
 from ntsmc_gym.apps.registry import AGENTS, BASELINE_DIR, CONTROLLERS, GAINS_DIR
+from ntsmc_gym.policies import make_policy
 
 __all__ = [
     "BASELINE_DIR",
@@ -77,7 +84,6 @@ def set_trust_checkpoints(on: bool) -> None:
 def verify_baseline(name: str, root: str | os.PathLike = BASELINE_DIR) -> Path:
     """Check every file of the shipped agent ``name`` against the SHA-256 manifest; returns
     its ``model.pt``. ``ValueError`` names the first missing, unlisted or modified file."""
-    from ntsmc_gym.apps.training.manifest import MANIFEST, _read, check_shipped
 
     d = Path(root) / name
     manifest = Path(root) / MANIFEST
@@ -110,7 +116,6 @@ def baseline_checkpoint(algo: str) -> Path:
 def _stats_candidates(path: Path, trust: bool = False) -> list[Path]:
     """JSON statistics; with ``trust``, for a legacy zip, also SB3's pickled VecNormalize
     files (a ``.pt`` model always has JSON statistics)."""
-    from ntsmc_gym.apps.training.paths import model_stem, obs_stats_path
 
     out = [obs_stats_path(path)]
     if trust and not path.name.endswith(".pt"):
@@ -121,13 +126,11 @@ def _stats_candidates(path: Path, trust: bool = False) -> list[Path]:
 
 def detect_algo(path: str | os.PathLike) -> str:
     """``"ppo"``, ``"sac"`` or ``"td3"`` from the checkpoint's own metadata."""
-    from ntsmc_gym.apps.training.agent import agent_path, load_agent_spec
 
     path = Path(path)
     if agent_path(path).is_file():
         return load_agent_spec(agent_path(path)).algo
     if path.name.endswith(".pt"):  # its record says
-        from ntsmc_gym.apps.training.checkpoints import checkpoint_info
 
         algo = checkpoint_info(path).algo
         if algo is None:  # pragma: no cover - a parsed record always names one
@@ -170,8 +173,6 @@ def check_checkpoint(path: str | os.PathLike) -> tuple[Path, Path, str]:
     if not p.is_file():
         raise ValueError(f"checkpoint {str(p)!r} does not exist")
     if p.name.endswith(".pt"):
-        from ntsmc_gym.apps.training.checkpoints import checkpoint_info
-
         try:
             checkpoint_info(p)
         except FileNotFoundError as exc:
@@ -198,8 +199,6 @@ def check_checkpoint(path: str | os.PathLike) -> tuple[Path, Path, str]:
 
 
 def _load_stats(path: Path) -> Any:
-    from ntsmc_gym.apps.training.obs_stats import load_obs_stats, load_trusted_vecnormalize
-
     if path.suffix == ".pkl":  # only a candidate with --trust-checkpoint
         return load_trusted_vecnormalize(path)
     return load_obs_stats(path)
@@ -216,8 +215,6 @@ class SB3Predictor:
     sliding_variable = None
 
     def __init__(self, path: str | os.PathLike, obs_dim: int | None = None) -> None:
-        from ntsmc_gym.apps.training.checkpoints import load_model
-
         self.path, self.stats_path, self.algo = check_checkpoint(path)
         stats = _load_stats(self.stats_path)
         self._norm = stats if stats.norm_obs else None
@@ -258,63 +255,15 @@ def validate_policy_name(name: str) -> str:
                      f"{controller_names() + list(RL_BASELINES)} or a checkpoint .pt")
 
 
-def gains_path(policy: str, robot: str, scenario: str,
-               directory: str | os.PathLike = GAINS_DIR) -> Path:
-    """Where the tuned gains of ``policy`` for ``robot`` × ``scenario`` live (may not exist;
-    :meth:`~ntsmc_gym.apps.registry.ControllerEntry.gains_path`)."""
-    return CONTROLLERS[policy].gains_path(robot, scenario, directory)
-
-
-def resolve_gains(policy: str, robot: str, scenario: str, gains: str = "tuned"
-                  ) -> tuple[dict[str, Any], str]:
-    """The gains a controller runs with, and where they came from.
-
-    Args:
-        gains: ``"default"`` (the config dataclass defaults), ``"tuned"`` (the shipped file of
-            :func:`gains_path` where it exists, else the defaults) or a directory holding
-            such files (a missing file is an error there).
-
-    Returns:
-        ``(params, source)``: keyword gains for ``make_policy`` and ``"default"`` or the
-        file's name. RL checkpoints always give ``({}, "checkpoint")``.
-
-    Raises:
-        ValueError: an unusable file (named), or a missing one in a given directory.
-    """
-    if validate_policy_name(policy) != "controller":
-        return {}, "checkpoint"
-    if gains == "default":
-        return {}, "default"
-    from ntsmc_gym.apps.tuning.gains import load_gains
-
-    directory = GAINS_DIR if gains == "tuned" else Path(gains)
-    if gains != "tuned" and not directory.is_dir():
-        raise ValueError(f"gains must be 'default', 'tuned' or a directory of gains files, "
-                         f"got {gains!r}")
-    path = gains_path(policy, robot, scenario, directory)
-    if not path.is_file():
-        if gains == "tuned":
-            return {}, "default"
-        raise ValueError(f"no gains file for {policy!r} on {robot!r}/{scenario!r}: expected "
-                         f"{str(path)!r}")
-    name, params = load_gains(path, robot=robot)
-    if name != policy:
-        raise ValueError(f"{str(path)!r} holds gains of {name!r}, not {policy!r}")
-    return dict(params), path.name
-
-
 def make_predictor(name: str, env: Any, params: dict[str, Any] | None = None) -> Any:
     """Build the predictor for ``name`` on ``env`` (see the module docstring); ``params``
     are a controller's gains (fields of its config dataclass)."""
     kind = validate_policy_name(name)
     if kind == "controller":
-        from ntsmc_gym.policies import make_policy
-
         return make_policy(name, env, **(params or {}))
     if params:
         raise ValueError(f"{name!r} is an RL checkpoint: it takes no gains")
     path = baseline_checkpoint(name) if name in RL_BASELINES else Path(name)
-    from ntsmc_gym.apps.training.agent import agent_path
 
     if agent_path(path).is_file():
         return _agent_predictor(path, env)
@@ -322,9 +271,7 @@ def make_predictor(name: str, env: Any, params: dict[str, Any] | None = None) ->
 
 
 def _agent_predictor(path: Path, env: Any) -> Any:
-    """An :class:`~ntsmc_gym.apps.training.agent.AgentPredictor` for the model at ``path``."""
-    from ntsmc_gym.apps.training.agent import AgentPredictor, agent_path, load_agent_spec
-    from ntsmc_gym.apps.training.checkpoints import load_model
+    """An :class:`~ntsmc_gym.apps.agents.agent.AgentPredictor` for the model at ``path``."""
 
     model_path, stats_path, _ = check_checkpoint(path)
     spec = load_agent_spec(agent_path(model_path))

@@ -14,6 +14,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from ntsmc_gym.apps.evaluation.predictors import GAINS_DIR
 from ntsmc_gym.apps.provenance import provenance as current_provenance
 from ntsmc_gym.apps.provenance import provenance_text
 from ntsmc_gym.apps.registry import AGENTS, BASELINE_DIR, FAMILIES, MAIN_POLICY
@@ -118,7 +119,6 @@ def markdown_report(rows: Sequence[Mapping[str, Any]], policies: Sequence[str],
 def _tuning_provenance(tuned: dict[str, list[str]]) -> list[str]:
     """One report line per distinct tuning setup of the gains files used: optimizer, budget,
     training seeds, episode length, observer and λ, read from the files themselves."""
-    from ntsmc_gym.apps.evaluation.predictors import GAINS_DIR
 
     setups: dict[str, list[str]] = {}
     for names in tuned.values():

@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from ntsmc_gym.apps.agents.agent import agent_path, load_agent_spec
 from ntsmc_gym.apps.registry import SCENARIOS, kind_of
 from ntsmc_gym.envs.scenarios import ArmTrackingConfig
 
@@ -126,7 +127,6 @@ def _sha256(path: Path) -> str:
 def trained_on(path: Path) -> dict[str, Any]:
     """The robot, scenario and observer recorded for the model at ``path`` (``None`` for
     what the record does not say, or all ``None`` without a record)."""
-    from ntsmc_gym.apps.training.agent import agent_path, load_agent_spec
 
     keys = ("robot", "scenario", "observer")
     rec = agent_path(path)

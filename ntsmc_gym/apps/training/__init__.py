@@ -1,28 +1,20 @@
 """Training of the Stable-Baselines3 baselines (PPO, SAC, TD3) on ``ntsmc_gym/ArmTracking-v0``.
 
-* :mod:`.config` - :class:`TrainConfig`, :data:`HYPERPARAMS`, :func:`algo_class`;
-* :mod:`.paths` - file names of a run and of the files beside each model;
+* :mod:`.config` - :class:`TrainConfig`;
 * :mod:`.envs` - the picklable env thunk (``make_env``) and the run's VecEnv;
 * :mod:`.vec_adapter` - :class:`AgentVecEnv`, the agent's stack batched on the vector env
   (an SB3 VecEnv; imported on first use, it needs SB3);
-* :mod:`.obs_stats` - normalization statistics as JSON (:func:`save_obs_stats`,
-  :func:`load_obs_stats`);
-* :mod:`.agent` - :class:`AgentSpec` (the agent's wrappers: tracking observation, residual
-  base, action repeat, reward; JSON beside every model) and :class:`AgentPredictor`;
-* :mod:`.checkpoints` - models as plain parts (``X.pt`` weights, tensors only, and an
-  ``X.json`` record, :mod:`.model_record`), saved with their statistics; :func:`load_model`
-  rebuilds the SB3 model from them (:mod:`.legacy` still reads the SB3 ``.zip`` of earlier
-  versions, without unpickling);
-* :mod:`.manifest` - the SHA-256 manifest of the shipped checkpoints;
 * :mod:`.evaluation`, :mod:`.callbacks` - periodic evaluation through ``rollout``, best model,
   checkpoints, progress;
 * :mod:`.train` - :func:`train`; :mod:`.export` - :func:`export_baseline`,
   :func:`baselines_table`.
 
+How an agent is stored, loaded and run (records, checkpoints, statistics, the manifest, the
+predictor) is :mod:`ntsmc_gym.apps.agents`; its public names are re-exported here.
 Importing this package does not import torch or SB3 (only :func:`train` and the loaders do).
 """
 
-from .agent import (
+from ntsmc_gym.apps.agents.agent import (
     TRAINED_ON,
     AgentPredictor,
     AgentSpec,
@@ -31,7 +23,7 @@ from .agent import (
     load_agent_spec,
     save_agent_spec,
 )
-from .checkpoints import (
+from ntsmc_gym.apps.agents.checkpoints import (
     build_model,
     checkpoint_info,
     load_model,
@@ -44,6 +36,26 @@ from .checkpoints import (
     save_replay_buffer,
     write_model_files,
 )
+from ntsmc_gym.apps.agents.manifest import check_shipped, update_manifest
+from ntsmc_gym.apps.agents.obs_stats import (
+    ObsStats,
+    load_obs_stats,
+    load_trusted_vecnormalize,
+    save_obs_stats,
+)
+from ntsmc_gym.apps.agents.paths import (
+    BEST_MODEL,
+    EVALUATIONS,
+    FINAL_MODEL,
+    TRAIN_CONFIG,
+    checkpoint_path,
+    model_record_path,
+    obs_stats_path,
+    portable_path,
+    replay_buffer_path,
+    train_state_path,
+)
+
 from .config import (
     ALGOS,
     EVAL_SEED_OFFSET,
@@ -63,20 +75,6 @@ from .export import (
     export_baseline,
     prepare_export,
     write_export,
-)
-from .manifest import check_shipped, update_manifest
-from .obs_stats import ObsStats, load_obs_stats, load_trusted_vecnormalize, save_obs_stats
-from .paths import (
-    BEST_MODEL,
-    EVALUATIONS,
-    FINAL_MODEL,
-    TRAIN_CONFIG,
-    checkpoint_path,
-    model_record_path,
-    obs_stats_path,
-    portable_path,
-    replay_buffer_path,
-    train_state_path,
 )
 from .train import TrainResult, check_inputs, init_policy, train
 

@@ -12,11 +12,14 @@ from typing import Any
 
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 
-from .checkpoints import save_model
+from ntsmc_gym.apps.agents.agent import AgentPredictor
+from ntsmc_gym.apps.agents.checkpoints import save_model
+from ntsmc_gym.apps.agents.obs_stats import ObsStats
+from ntsmc_gym.apps.agents.paths import BEST_MODEL, EVALUATIONS, checkpoint_path
+from ntsmc_gym.rollout import make_vector_env
+
 from .config import TrainConfig
-from .evaluation import EvalHistory, evaluate_predictor
-from .obs_stats import ObsStats
-from .paths import BEST_MODEL, EVALUATIONS, checkpoint_path
+from .evaluation import EvalHistory, NormalizedPredictor, evaluate_predictor
 
 __all__ = ["Checkpoints", "PeriodicEvaluation", "ProgressBar", "make_callbacks"]
 
@@ -59,17 +62,12 @@ class PeriodicEvaluation(_Periodic):
         self._env: Any = None
 
     def _on_training_start(self) -> None:
-        from ntsmc_gym.rollout import make_vector_env
-
         if self._env is None:  # the evaluation seeds run in lockstep, one row each
             self._env = make_vector_env(self.cfg.robot, self.cfg.scenario, self.cfg.observer,
                                         num_envs=len(self.history.seeds),
                                         **self.cfg.env_overrides())
 
     def _fire(self) -> None:
-        from .agent import AgentPredictor
-        from .evaluation import NormalizedPredictor
-
         vn = self.model.get_vec_normalize_env()
         stats = ObsStats.from_vecnormalize(vn) if vn is not None else None
         predictor = NormalizedPredictor(self.model, stats) if self.agent is None else \

@@ -8,11 +8,16 @@ resumable checkpoint and closes the workers in order (no worker dies mid-message
 
 from __future__ import annotations
 
+import json
 import signal
 from dataclasses import dataclass
 from typing import Any
 
 import gymnasium as gym
+
+from ntsmc_gym.apps.agents.agent import AgentSpec
+from ntsmc_gym.apps.signals import children_ignore_sigint, unblock_sigint
+from ntsmc_gym.rollout import make_env
 
 from .config import TrainConfig
 
@@ -37,20 +42,13 @@ class EnvThunk:
     agent: str | None = None
 
     def __call__(self) -> gym.Env:
-        from ntsmc_gym.rollout import make_env
-
         if self.ignore_sigint:  # runs in the worker process: the parent stops it
-            from ntsmc_gym.apps.signals import unblock_sigint
 
             signal.signal(signal.SIGINT, signal.SIG_IGN)
             signal.signal(signal.SIGTERM, signal.SIG_IGN)
             unblock_sigint()
         env = make_env(self.robot, self.scenario, self.observer, **dict(self.overrides))
         if self.agent is not None:
-            import json
-
-            from .agent import AgentSpec
-
             try:
                 env = AgentSpec.from_json(json.loads(self.agent)).wrap_env(env)
             except BaseException:
@@ -70,7 +68,6 @@ def make_env_fn(env_kwargs: dict[str, Any], observer: str, seed: int, monitor: b
     """A thunk for ``gym.make`` keywords ``env_kwargs`` (``robot``, ``scenario`` and any
     :class:`~ntsmc_gym.envs.ArmTrackingConfig` field) wrapped by ``observer`` and, if
     ``agent`` (an :class:`~.agent.AgentSpec`) is given, by its training stack."""
-    import json
 
     kw = dict(env_kwargs)
     robot = kw.pop("robot", "puma560")
@@ -106,7 +103,6 @@ def make_vec_env(cfg: TrainConfig, agent: Any = None, *, vector: bool | None = N
            for i in range(cfg.n_envs)]
     if not sub:
         return DummyVecEnv(fns)
-    from ntsmc_gym.apps.signals import children_ignore_sigint
 
     with children_ignore_sigint():  # workers start with SIGINT ignored: no traceback
         return SubprocVecEnv(fns, start_method="spawn")

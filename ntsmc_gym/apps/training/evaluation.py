@@ -31,9 +31,10 @@ from typing import Any
 
 import numpy as np
 
+from ntsmc_gym.apps.agents.obs_stats import ObsStats
+from ntsmc_gym.apps.evaluation import episode_metrics
 from ntsmc_gym.apps.outputs import atomic_write_json
-
-from .obs_stats import ObsStats
+from ntsmc_gym.rollout import rollout
 
 __all__ = ["EvalHistory", "EvalResult", "NormalizedPredictor", "evaluate_predictor"]
 
@@ -90,8 +91,6 @@ class EvalResult:
 def evaluate_predictor(env: Any, predictor: Any, seeds: Sequence[int]) -> EvalResult:
     """Run one episode per seed on ``env`` (:func:`~ntsmc_gym.rollout.rollout`: one after
     the other on a single env, in lockstep on a vector env) and summarize."""
-    from ntsmc_gym.apps.evaluation import episode_metrics
-    from ntsmc_gym.rollout import rollout
 
     returns, rmse, lengths, terminated = [], [], [], []
     for trace in rollout(env, predictor, [int(s) for s in seeds], policy="training-eval"):

@@ -29,15 +29,11 @@ from typing import Any
 import numpy as np
 
 from ntsmc_gym import PACKAGE_DIR
-from ntsmc_gym.apps.outputs import atomic_write_json, check_output_path
-
-from .agent import TRAINED_ON, agent_path, load_agent_spec, save_agent_spec
-from .checkpoints import load_model, write_model_files
-from .config import ALGOS, TrainConfig, train_command_line
-from .evaluation import EvalHistory
-from .manifest import MANIFEST, PACKAGE_BASELINES, update_manifest
-from .obs_stats import load_obs_stats, save_obs_stats
-from .paths import (
+from ntsmc_gym.apps.agents.agent import TRAINED_ON, agent_path, load_agent_spec, save_agent_spec
+from ntsmc_gym.apps.agents.checkpoints import load_model, write_model_files
+from ntsmc_gym.apps.agents.manifest import MANIFEST, PACKAGE_BASELINES, update_manifest
+from ntsmc_gym.apps.agents.obs_stats import load_obs_stats, save_obs_stats
+from ntsmc_gym.apps.agents.paths import (
     EVALUATIONS,
     FINAL_MODEL,
     LEGACY_SUFFIX,
@@ -47,6 +43,10 @@ from .paths import (
     obs_stats_path,
     train_state_path,
 )
+from ntsmc_gym.apps.outputs import atomic_write_json, check_output_path
+
+from .config import ALGOS, TrainConfig, train_command_line
+from .evaluation import EvalHistory
 
 __all__ = ["BASELINE_NAMES", "WHICH", "PreparedExport", "baselines_table", "export_baseline",
            "prepare_export", "write_export"]

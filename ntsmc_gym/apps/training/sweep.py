@@ -14,6 +14,8 @@ import dataclasses
 from collections.abc import Sequence
 from pathlib import Path
 
+from ntsmc_gym.apps.jobs import make_pool
+
 from .config import TrainConfig
 from .train import TrainResult, check_inputs, train
 
@@ -58,7 +60,6 @@ def train_seeds(cfg: TrainConfig, seeds: Sequence[int], *, backend: str = "local
         ValueError: a bad seed or configuration, or a non-empty output directory, before any
             training.
     """
-    from ntsmc_gym.apps.jobs import make_pool
 
     configs = seed_configs(cfg, seeds)
     if check:

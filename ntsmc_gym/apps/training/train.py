@@ -42,14 +42,16 @@ from typing import Any
 
 import numpy as np
 
-from ntsmc_gym.apps.outputs import atomic_write_json, check_output_path
-
-from .agent import TRAINED_ON, AgentSpec, agent_path, load_agent_spec
-from .checkpoints import checkpoint_info, load_model, load_replay_buffer, save_model
-from .config import LOG_STD_INIT, TrainConfig, algo_class, policy_kwargs, train_command_line
-from .evaluation import EvalHistory
-from .obs_stats import load_obs_stats
-from .paths import (
+from ntsmc_gym.apps.agents.agent import TRAINED_ON, AgentSpec, agent_path, load_agent_spec
+from ntsmc_gym.apps.agents.algorithms import LOG_STD_INIT, algo_class, policy_kwargs
+from ntsmc_gym.apps.agents.checkpoints import (
+    checkpoint_info,
+    load_model,
+    load_replay_buffer,
+    save_model,
+)
+from ntsmc_gym.apps.agents.obs_stats import load_obs_stats
+from ntsmc_gym.apps.agents.paths import (
     BEST_MODEL,
     EVALUATIONS,
     FINAL_MODEL,
@@ -58,6 +60,12 @@ from .paths import (
     obs_stats_path,
     replay_buffer_path,
 )
+from ntsmc_gym.apps.outputs import atomic_write_json, check_output_path
+from ntsmc_gym.rollout import make_env
+
+from .config import TrainConfig, train_command_line
+from .envs import close_vec_env, make_vec_env
+from .evaluation import EvalHistory
 
 __all__ = ["TrainResult", "check_inputs", "init_policy", "run_agent_spec", "train"]
 
@@ -85,7 +93,6 @@ def check_inputs(cfg: TrainConfig) -> None:
     Raises:
         ValueError: naming the first problem found.
     """
-    from ntsmc_gym.rollout import make_env
 
     cfg.validate()
     out = check_output_path(cfg.out, kind="directory")
@@ -243,7 +250,6 @@ def train(cfg: TrainConfig, *, check: bool = True) -> TrainResult:
     from stable_baselines3.common.vec_env import VecNormalize
 
     from .callbacks import make_callbacks
-    from .envs import close_vec_env, make_vec_env
 
     torch.set_num_threads(cfg.torch_threads)
     out = Path(cfg.out)

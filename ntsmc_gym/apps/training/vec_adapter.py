@@ -41,6 +41,20 @@ from gymnasium import spaces
 from stable_baselines3.common.vec_env import VecEnv
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvStepReturn
 
+from ntsmc_gym.apps.agents.agent import AgentSpec
+from ntsmc_gym.rollout import make_vector_env
+from ntsmc_gym.spec import task_spec
+from ntsmc_gym.wrappers import (
+    ActionRepeat,
+    ResidualAction,
+    TrackingConfig,
+    TrackingFeatures,
+    TrackingObservation,
+    TrackingReward,
+    residual_command,
+)
+from ntsmc_gym.wrappers.reward import TrackingRewardConfig, tracking_reward
+
 __all__ = ["AgentVecEnv"]
 
 
@@ -62,13 +76,6 @@ class AgentVecEnv(VecEnv):
     def __init__(self, spec: Any, robot: str = "puma560", scenario: str = "nominal",
                  observer: str = "adaptive", *, num_envs: int = 1, seed: int = 0,
                  **overrides: Any) -> None:
-        from ntsmc_gym.rollout import make_vector_env
-        from ntsmc_gym.spec import task_spec
-        from ntsmc_gym.wrappers import TrackingConfig, TrackingFeatures
-        from ntsmc_gym.wrappers.reward import TrackingRewardConfig
-
-        from .agent import AgentSpec
-
         if not isinstance(spec, AgentSpec):
             raise ValueError(f"spec must be an AgentSpec, got {type(spec).__name__}")
         if isinstance(num_envs, bool) or not isinstance(num_envs, int | np.integer) or \
@@ -222,12 +229,6 @@ class AgentVecEnv(VecEnv):
         episode records are written as it writes them)."""
         from stable_baselines3.common.monitor import Monitor
 
-        from ntsmc_gym.wrappers import (
-            ActionRepeat,
-            ResidualAction,
-            TrackingObservation,
-            TrackingReward,
-        )
 
         stack: list[type] = [Monitor, TrackingReward, ActionRepeat, TrackingObservation]
         if self.base is not None:
@@ -256,7 +257,6 @@ class AgentVecEnv(VecEnv):
         live (ended inside the repeat) idle: the base sees a live row's observation there
         (their memory restarts with their next episode), so a terminal estimate never
         reaches it."""
-        from ntsmc_gym.wrappers import residual_command
 
         obs = self._obs
         if not live.all():
@@ -271,7 +271,6 @@ class AgentVecEnv(VecEnv):
 
     def _reward(self, e: np.ndarray, a_clip: np.ndarray, terminated: np.ndarray) -> np.ndarray:
         """``TrackingReward`` of this agent step per row (float64), with Monitor's sums."""
-        from ntsmc_gym.wrappers.reward import tracking_reward
 
         r = tracking_reward(self.reward_config, e, a_clip, self._prev, terminated)
         self._prev = a_clip

@@ -12,9 +12,10 @@ The commands are ``ntsmc-gym tune-ukf``, ``compare-estimators`` and ``tune-polic
 (:mod:`ntsmc_gym.apps.commands`).
 """
 
+from ntsmc_gym.apps.gains import GAINS_FORMAT, load_gains, read_gains, save_gains, validate_gains
+
 from .cost import COSTS, DIVERGED_COST, FixedUKF, UKFTuningCost, episode_metrics, replay_estimator
 from .estimators import NAIVE_ROW, compare_estimators, comparison_table
-from .gains import GAINS_FORMAT, load_gains, read_gains, save_gains, validate_gains
 from .parameterization import DEFAULT_LOG10_BOUNDS, GROUPINGS, CovarianceParameterization
 from .policy import (
     FAILED_EPISODE_COST,

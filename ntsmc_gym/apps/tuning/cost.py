@@ -32,6 +32,7 @@ import gymnasium as gym
 import numpy as np
 
 from ntsmc_gym.spec import task_spec
+from ntsmc_gym.wrappers import AugmentedUKFObservation, UKFObservation
 
 from .parameterization import CovarianceParameterization
 from .recording import EpisodeRecord, ReplayEnv
@@ -57,8 +58,6 @@ class FixedUKF:
     R_diag: tuple[float, ...]
 
     def __call__(self, env: gym.Env) -> gym.Env:
-        from ntsmc_gym.wrappers import UKFObservation
-
         return UKFObservation(env, covariances="fixed", Q=np.asarray(self.Q_diag),
                               R=np.asarray(self.R_diag))
 
@@ -72,8 +71,6 @@ class FixedAugmentedUKF:
     R_diag: tuple[float, ...]
 
     def __call__(self, env: gym.Env) -> gym.Env:
-        from ntsmc_gym.wrappers import AugmentedUKFObservation
-
         return AugmentedUKFObservation(env, covariances="fixed", Q=np.asarray(self.Q_diag),
                                        R=np.asarray(self.R_diag))
 
@@ -85,7 +82,6 @@ def replay_estimator(episode: EpisodeRecord, make_estimator: EstimatorFactory
     Returns ``q_hat``, ``dq_hat`` ((T+1, n)), ``nis`` ((T,) for a UKF, else empty) and
     ``diverged`` (the filter raised, produced non-finite values or was re-initialized).
     """
-    from ntsmc_gym.wrappers import UKFObservation
 
     n, t = episode.spec.n_joints, episode.n_steps + 1
     try:

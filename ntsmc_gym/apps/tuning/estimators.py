@@ -15,6 +15,15 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from ntsmc_gym.rollout import make_env
+from ntsmc_gym.wrappers import (
+    AugmentedUKFObservation,
+    OracleUKFObservation,
+    UKFObservation,
+    load_tuned_covariances,
+    make_observer,
+)
+
 from .checks import check_seconds, check_seeds
 from .cost import EstimatorFactory, FixedUKF, UKFTuningCost, episode_metrics
 from .parameterization import CovarianceParameterization
@@ -47,20 +56,11 @@ class _FileUKF:
     path: str
 
     def __call__(self, env: gym.Env) -> gym.Env:
-        from ntsmc_gym.wrappers import make_observer
-
         return make_observer(env, self.path)
 
 
 def _estimators(path: str, off: float, others: Mapping[str, str | os.PathLike]
                 ) -> dict[str, EstimatorFactory]:
-    from ntsmc_gym.wrappers import (
-        AugmentedUKFObservation,
-        OracleUKFObservation,
-        UKFObservation,
-        load_tuned_covariances,
-    )
-
     tc = load_tuned_covariances(path)
     if tc.filter != "ukf":
         raise ValueError(f"{path}: the compared file must tune the plain UKF (filter 'ukf'), "
@@ -98,8 +98,6 @@ def check_comparison(tuned: str | os.PathLike, others: Mapping[str, str | os.Pat
     Raises:
         ValueError / FileNotFoundError: naming the bad file, seed, duration, factor or option.
     """
-    from ntsmc_gym.rollout import make_env
-    from ntsmc_gym.wrappers import load_tuned_covariances, make_observer
 
     seeds = check_seeds(seeds)
     check_seconds(episode_seconds)

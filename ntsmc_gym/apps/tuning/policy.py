@@ -49,13 +49,16 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from ntsmc_gym.apps.evaluation.metrics import chattering_normalized, rmse
+from ntsmc_gym.apps.gains import save_gains
 from ntsmc_gym.apps.jobs import check_workers
 from ntsmc_gym.apps.outputs import check_output_path
 from ntsmc_gym.apps.registry import CONTROLLERS, GainRange
 from ntsmc_gym.optim import OptimizeResult
+from ntsmc_gym.policies import make_policy
+from ntsmc_gym.rollout import make_env, make_vector_env, rollout
 
 from .checks import check_seconds, check_seed, check_seeds, resolve_config
-from .gains import save_gains
 from .search import check_budget, check_method, population_search
 
 __all__ = ["FAILED_EPISODE_COST", "SEARCH_SPACES", "GainRange", "PolicyTuneResult",
@@ -178,7 +181,6 @@ class PolicyTuningCost:
         """This process's training env (built on first use; raises ``ValueError`` for a bad
         robot, scenario, observer or option): the single env, or with ``batch`` a vector env
         of that many rows (:func:`ntsmc_gym.rollout.make_vector_env`)."""
-        from ntsmc_gym.rollout import make_env, make_vector_env
 
         c = self.config
         key = json.dumps([c.robot, c.scenario, c.observer, c.episode_seconds,
@@ -197,8 +199,6 @@ class PolicyTuningCost:
         return _ENV_CACHE[key]
 
     def _cost(self, trace: Any) -> float:
-        from ntsmc_gym.apps.evaluation.metrics import chattering_normalized, rmse
-
         e = trace.q - trace.q_ref
         if trace.terminated or not bool(np.all(np.isfinite(e))):
             return FAILED_EPISODE_COST
@@ -212,8 +212,6 @@ class PolicyTuningCost:
         seeds run alone); if the batch fails numerically (a law producing a non-finite
         torque), the seeds are run one by one so that only the failing ones cost
         :data:`FAILED_EPISODE_COST`."""
-        from ntsmc_gym.policies import make_policy
-        from ntsmc_gym.rollout import rollout
 
         seeds = list(self.config.seeds)
         if len(seeds) > 1:
@@ -270,7 +268,6 @@ class PolicyTuneResult:
 def check_policy_setup(config: PolicyTuningConfig) -> None:
     """Build the training env and the default policy once (``ValueError`` for a bad robot,
     scenario, observer, option, or an observer that gives the policy no velocity)."""
-    from ntsmc_gym.policies import make_policy
 
     cost = PolicyTuningCost(config)
     make_policy(config.policy, cost.env(), **default_params(config.policy))

@@ -28,8 +28,10 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from ntsmc_gym.policies import make_policy
 from ntsmc_gym.rollout import EpisodeTrace, make_env, rollout
 from ntsmc_gym.spec import ArmTaskSpec, task_spec
+from ntsmc_gym.wrappers import FiniteDifferenceObservation
 
 __all__ = ["DATA_CUTOFF_HZ", "DATA_OMEGA", "EpisodeRecord", "ReplayEnv", "record_episodes"]
 
@@ -151,8 +153,6 @@ def record_episodes(seeds: Sequence[int], robot: str = "puma560", scenario: str 
     Raises:
         ValueError: bad robot, scenario, option or seed (named).
     """
-    from ntsmc_gym.policies import make_policy
-    from ntsmc_gym.wrappers import FiniteDifferenceObservation
 
     env = make_env(robot, scenario, "none", episode_seconds=episode_seconds, **overrides)
     out = []

@@ -22,6 +22,8 @@ from ntsmc_gym import PACKAGE_DIR
 from ntsmc_gym.apps.jobs import check_workers
 from ntsmc_gym.apps.outputs import check_output_path
 from ntsmc_gym.optim import OptimizeResult
+from ntsmc_gym.rollout import make_env
+from ntsmc_gym.wrappers.tuned import save_tuned_covariances
 
 from .checks import check_seconds, check_seed, check_seeds, resolve_config
 from .cost import COSTS, DIVERGED_COST, UKFTuningCost
@@ -122,7 +124,6 @@ class TuneResult:
 def check_ukf_setup(config: UKFTuningConfig) -> None:
     """Build the env of ``config`` once (``ValueError`` naming a bad robot, scenario or
     option), without simulating."""
-    from ntsmc_gym.rollout import make_env
 
     make_env(config.robot, config.scenario, "none", episode_seconds=config.episode_seconds,
              **config.env_overrides).close()
@@ -161,8 +162,6 @@ def tune_ukf(config: UKFTuningConfig | None = None, *, workers: int = 1, progres
     best = float(min(res.fun, DIVERGED_COST))
     result = TuneResult(q_diag, r_diag, best, res.x, param.names, res, c)
     if out is not None:
-        from ntsmc_gym.wrappers.tuned import save_tuned_covariances
-
         save_tuned_covariances(
             out, q_diag, r_diag, scenario=c.scenario, cost=best, seeds=list(c.seeds),
             robot=str(c.robot), cost_kind=c.cost, budget=c.budget, nfev=int(res.nfev),

@@ -62,7 +62,7 @@ from ntsmc_gym.apps.outputs import atomic_write_json
 from ntsmc_gym.atomic import atomic_path
 
 from .agent import agent_path, save_agent_spec
-from .config import ALGOS, algo_class
+from .algorithms import ALGOS, algo_class
 from .legacy import detect_legacy_algo, load_legacy_model
 from .legacy import read_model_data as _read_legacy_data
 from .manifest import check_shipped, read_checked_json, sha256

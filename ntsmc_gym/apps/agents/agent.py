@@ -41,9 +41,23 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from gymnasium import spaces
 
 from ntsmc_gym.apps.outputs import atomic_write_json
+from ntsmc_gym.policies import available_policies, make_policy
+from ntsmc_gym.spec import task_spec
+from ntsmc_gym.wrappers import (
+    ActionRepeat,
+    ResidualAction,
+    TrackingConfig,
+    TrackingFeatures,
+    TrackingObservation,
+    TrackingReward,
+    residual_command,
+)
+from ntsmc_gym.wrappers.tracking import tracking_layout
 
+from .algorithms import ALGOS
 from .manifest import read_checked_json
 from .paths import model_stem
 
@@ -95,10 +109,6 @@ class AgentSpec:
     observer: str | None = None
 
     def __post_init__(self) -> None:
-        from ntsmc_gym.wrappers import TrackingConfig
-
-        from .config import ALGOS
-
         if self.algo not in ALGOS:
             raise ValueError(f"unknown algo {self.algo!r}: expected one of {list(ALGOS)}")
         if not isinstance(self.tracking, dict):
@@ -112,8 +122,6 @@ class AgentSpec:
         if isinstance(r, bool) or not isinstance(r, int) or r < 1:
             raise ValueError(f"action_repeat must be an integer >= 1, got {r!r}")
         if self.base is not None:
-            from ntsmc_gym.policies import available_policies
-
             if self.base not in available_policies():
                 raise ValueError(f"unknown residual base {self.base!r}: expected one of "
                                  f"{available_policies()}")
@@ -151,8 +159,6 @@ class AgentSpec:
 
     # ------------------------------------------------------------------ JSON
     def to_json(self, n_joints: int | None = None) -> dict[str, Any]:
-        from ntsmc_gym.wrappers.tracking import tracking_layout
-
         obs: dict[str, Any] = {"name": "tracking", "config": dict(self.tracking)}
         if n_joints is not None:
             obs["layout"] = {k: [s.start, s.stop]
@@ -204,18 +210,11 @@ class AgentSpec:
         """The residual base controller on ``env`` (``None`` for a pure agent)."""
         if self.base is None:
             return None
-        from ntsmc_gym.policies import make_policy
 
         return make_policy(self.base, env, **self.base_params)
 
     def wrap_env(self, env: Any) -> Any:
         """The training stack on an observed env (see the module docstring)."""
-        from ntsmc_gym.wrappers import (
-            ActionRepeat,
-            ResidualAction,
-            TrackingObservation,
-            TrackingReward,
-        )
 
         if self.base is not None:
             env = ResidualAction(env, self.make_base(env), alpha=self.alpha)
@@ -257,8 +256,6 @@ class DeterministicAction:
     """
 
     def __init__(self, model: Any) -> None:
-        from gymnasium import spaces
-
         self.policy = model.policy
         space = model.action_space
         if not isinstance(space, spaces.Box) or \
@@ -335,9 +332,6 @@ class AgentPredictor:
     sliding_variable = None
 
     def __init__(self, model: Any, stats: Any, spec: AgentSpec, env: Any) -> None:
-        from ntsmc_gym.spec import task_spec
-        from ntsmc_gym.wrappers import TrackingConfig, TrackingFeatures
-
         ts = task_spec(env)
         self.model, self.spec = model, spec
         self.stats = stats if stats is not None and stats.norm_obs else None
@@ -357,8 +351,6 @@ class AgentPredictor:
     def predict(self, observation: np.ndarray, state: Any = None,
                 episode_start: np.ndarray | None = None,
                 deterministic: bool = True) -> tuple[np.ndarray, Any]:
-        from ntsmc_gym.wrappers import residual_command
-
         obs = np.asarray(observation)
         single = obs.ndim == 1
         if obs.ndim not in (1, 2):

@@ -19,6 +19,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import pickle
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -26,6 +27,8 @@ from typing import Any
 import numpy as np
 
 from ntsmc_gym.apps.outputs import atomic_write_text
+
+from .manifest import read_checked_json
 
 __all__ = ["FORMAT", "ObsStats", "load_obs_stats", "load_trusted_vecnormalize",
            "save_obs_stats"]
@@ -181,7 +184,6 @@ def load_obs_stats(path: str | os.PathLike) -> ObsStats:
     Raises:
         FileNotFoundError: no such file. ValueError: not valid statistics (named).
     """
-    from .manifest import read_checked_json
 
     p = Path(path)
     data = read_checked_json(p, "normalization statistics", "are")
@@ -197,7 +199,6 @@ def load_trusted_vecnormalize(path: str | os.PathLike) -> ObsStats:
     **Unpickling runs code from the file**: only the CLI's explicit ``--trust-checkpoint``
     reaches this function, for a file the user vouches for. Every other path reads JSON.
     """
-    import pickle
 
     with open(path, "rb") as fh:
         vn = pickle.load(fh)  # noqa: S301 - explicitly trusted by the user

@@ -1,4 +1,5 @@
-"""Tuned controller gains on disk (``ntsmc-gym tune-policy`` writes them).
+"""Tuned controller gains on disk (``ntsmc-gym tune-policy`` writes them) and the lookup of
+the gains a controller runs with (:func:`resolve_gains`).
 
 File format (strict JSON object, UTF-8; no ``NaN``/``Infinity``)::
 
@@ -30,10 +31,16 @@ import os
 from pathlib import Path
 from typing import Any
 
-from ntsmc_gym.apps.outputs import atomic_write_json
+import numpy as np
 
-__all__ = ["GAINS_FORMAT", "OPTIONAL_KEYS", "REQUIRED_KEYS", "check_gains_values", "load_gains",
-           "read_gains", "save_gains", "validate_gains"]
+from ntsmc_gym.apps.outputs import atomic_write_json
+from ntsmc_gym.apps.registry import CONTROLLERS, GAINS_DIR, kind_of
+from ntsmc_gym.policies import POLICIES
+from ntsmc_gym.robots import load_robot
+from ntsmc_gym.spec import ArmTaskSpec, NominalModelFactory
+
+__all__ = ["GAINS_FORMAT", "OPTIONAL_KEYS", "REQUIRED_KEYS", "check_gains_values", "gains_path",
+           "load_gains", "read_gains", "resolve_gains", "save_gains", "validate_gains"]
 
 #: value of the ``format`` key
 GAINS_FORMAT = "ntsmc-gym-gains/1"
@@ -111,7 +118,6 @@ def validate_gains(data: Any, where: str = "gains") -> dict[str, Any]:
     Raises:
         ValueError: naming the missing, unknown or ill-typed key, or the bad parameter.
     """
-    from ntsmc_gym.policies import POLICIES
 
     if not isinstance(data, dict):
         raise ValueError(f"{where}: expected a JSON object, got {type(data).__name__}")
@@ -181,10 +187,7 @@ def load_gains(path: str | os.PathLike, robot: str | None = None
 
 def _probe_spec(robot: str) -> Any:
     """A task contract for ``robot`` with measured velocities (no simulator is built)."""
-    import numpy as np
 
-    from ntsmc_gym.robots import load_robot
-    from ntsmc_gym.spec import ArmTaskSpec, NominalModelFactory
 
     r = load_robot(robot)
     n = r.n_joints
@@ -205,7 +208,6 @@ def check_gains_values(policy: str, params: dict[str, Any], robot: str,
                        where: str = "gains") -> None:
     """Build ``policy`` with ``params`` for ``robot``: the same checks as ``make_policy``
     (signs, ranges, per-joint lengths); ``ValueError`` naming ``where`` and the parameter."""
-    from ntsmc_gym.policies import POLICIES
 
     cls, fixed = POLICIES[policy]
     try:
@@ -228,3 +230,47 @@ def save_gains(path: str | os.PathLike, data: dict[str, Any]) -> dict[str, Any]:
     checked = validate_gains({"format": GAINS_FORMAT, **data}, str(path))
     atomic_write_json(path, checked)
     return checked
+
+
+# ------------------------------------------------------------------ lookup
+def gains_path(policy: str, robot: str, scenario: str,
+               directory: str | os.PathLike = GAINS_DIR) -> Path:
+    """Where the tuned gains of ``policy`` for ``robot`` × ``scenario`` live (may not exist;
+    :meth:`~ntsmc_gym.apps.registry.ControllerEntry.gains_path`)."""
+    return CONTROLLERS[policy].gains_path(robot, scenario, directory)
+
+
+def resolve_gains(policy: str, robot: str, scenario: str, gains: str = "tuned"
+                  ) -> tuple[dict[str, Any], str]:
+    """The gains a controller runs with, and where they came from.
+
+    Args:
+        gains: ``"default"`` (the config dataclass defaults), ``"tuned"`` (the shipped file of
+            :func:`gains_path` where it exists, else the defaults) or a directory holding
+            such files (a missing file is an error there).
+
+    Returns:
+        ``(params, source)``: keyword gains for ``make_policy`` and ``"default"`` or the
+        file's name. RL checkpoints always give ``({}, "checkpoint")``.
+
+    Raises:
+        ValueError: an unusable file (named), or a missing one in a given directory.
+    """
+    if kind_of(policy) != "controller":
+        return {}, "checkpoint"
+    if gains == "default":
+        return {}, "default"
+    directory = GAINS_DIR if gains == "tuned" else Path(gains)
+    if gains != "tuned" and not directory.is_dir():
+        raise ValueError(f"gains must be 'default', 'tuned' or a directory of gains files, "
+                         f"got {gains!r}")
+    path = gains_path(policy, robot, scenario, directory)
+    if not path.is_file():
+        if gains == "tuned":
+            return {}, "default"
+        raise ValueError(f"no gains file for {policy!r} on {robot!r}/{scenario!r}: expected "
+                         f"{str(path)!r}")
+    name, params = load_gains(path, robot=robot)
+    if name != policy:
+        raise ValueError(f"{str(path)!r} holds gains of {name!r}, not {policy!r}")
+    return dict(params), path.name

@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
-from .config import ALGOS, HYPERPARAMS, algo_class, check_hyperparam
+from .algorithms import ALGOS, HYPERPARAMS, algo_class, check_hyperparam
 
 __all__ = ["ACTIVATIONS", "MODEL_FORMAT", "MODEL_VERSION", "Record", "model_record",
            "parse_record"]

@@ -28,8 +28,9 @@ from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
+from gymnasium import spaces
 
-from .config import ALGOS, HYPERPARAMS, algo_class
+from .algorithms import ALGOS, HYPERPARAMS, algo_class
 from .manifest import check_shipped
 
 __all__ = ["detect_legacy_algo", "load_legacy_model", "read_model_data"]
@@ -82,8 +83,6 @@ def _numbers(text: Any, what: str) -> np.ndarray:
 
 
 def _box(item: Mapping[str, Any], what: str) -> Any:
-    from gymnasium import spaces
-
     if item.get(":type:") != "<class 'gymnasium.spaces.box.Box'>":
         raise ValueError(f"{what} is a {item.get(':type:')}, not a gymnasium Box")
     shape = tuple(int(s) for s in item["_shape"])
