@@ -187,3 +187,10 @@ def test_every_cell_is_resolved_once_in_the_parent(monkeypatch):
     assert task.policy is pd_full and calls == []
     with pytest.raises(ValueError, match="resolved for scenario 'full'"):
         EpisodeTask(pd_full, "nominal", 3, settings)
+
+
+def test_the_readme_lists_the_csv_columns_there_are():
+    from ntsmc_gym.apps.evaluation.files import CSV_COLUMNS
+
+    text = " ".join((ROOT / "README.md").read_text().split())
+    assert "columns `" + ", ".join(CSV_COLUMNS) + "`" in text

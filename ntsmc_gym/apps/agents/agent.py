@@ -38,7 +38,7 @@ import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from gymnasium import spaces
@@ -60,6 +60,11 @@ from ntsmc_gym.wrappers.tracking import tracking_layout
 from .algorithms import ALGOS
 from .manifest import read_checked_json
 from .paths import model_stem
+
+if TYPE_CHECKING:
+    import gymnasium as gym
+
+    from ntsmc_gym.policies import ControllerPolicy
 
 __all__ = ["AGENT_FORMAT", "TRAINED_ON", "AgentPredictor", "AgentSpec", "DeterministicAction",
            "agent_path", "load_agent_spec", "save_agent_spec"]
@@ -206,14 +211,14 @@ class AgentSpec:
         return spec
 
     # ------------------------------------------------------------------ envs
-    def make_base(self, env: Any) -> Any:
+    def make_base(self, env: Any) -> ControllerPolicy:
         """The residual base controller on ``env`` (``None`` for a pure agent)."""
         if self.base is None:
             return None
 
         return make_policy(self.base, env, **self.base_params)
 
-    def wrap_env(self, env: Any) -> Any:
+    def wrap_env(self, env: gym.Env) -> gym.Env:
         """The training stack on an observed env (see the module docstring)."""
 
         if self.base is not None:

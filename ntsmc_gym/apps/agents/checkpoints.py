@@ -53,7 +53,7 @@ import os
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import gymnasium as gym
 import numpy as np
@@ -76,6 +76,9 @@ from .paths import (
     replay_buffer_path,
     train_state_path,
 )
+
+if TYPE_CHECKING:
+    from stable_baselines3.common.base_class import BaseAlgorithm
 
 __all__ = ["MODEL_FORMAT", "CheckpointInfo", "SpacesOnly", "build_model", "checkpoint_info",
            "load_model", "load_replay_buffer", "model_record", "model_stats",
@@ -150,7 +153,7 @@ def _same_box(a: Any, b: Any) -> bool:
 
 
 def build_model(record: Mapping[str, Any], env: Any = None, path: str | os.PathLike = "",
-                **kwargs: Any) -> Any:
+                **kwargs: Any) -> BaseAlgorithm:
     """A fresh SB3 model (untrained weights) from a record: ``cls("MlpPolicy", env, ...)``.
 
     Args:
@@ -259,7 +262,7 @@ def _load_train_state(model: Any, rec: Record, path: Path) -> None:
 
 def load_model(path: str | os.PathLike, algo: str | None = None, *, env: Any = None,
                hyperparams: Mapping[str, Any] | None = None, trust: bool = False,
-               **kwargs: Any) -> Any:
+               **kwargs: Any) -> BaseAlgorithm:
     """The SB3 model ``X.pt`` (with ``X.json``), built fresh and given its weights.
 
     Args:

@@ -25,13 +25,16 @@ import pickle
 import re
 import zipfile
 from collections.abc import Mapping
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from gymnasium import spaces
 
 from .algorithms import ALGOS, HYPERPARAMS, algo_class
 from .manifest import check_shipped
+
+if TYPE_CHECKING:
+    from stable_baselines3.common.base_class import BaseAlgorithm
 
 __all__ = ["detect_legacy_algo", "load_legacy_model", "read_model_data"]
 
@@ -164,7 +167,7 @@ def _safe_objects(data: Mapping[str, Any], algo: str, path: str,
 
 def load_legacy_model(path: str | os.PathLike, algo: str, *, env: Any = None,
                       hyperparams: Mapping[str, Any] | None = None, trust: bool = False,
-                      **kwargs: Any) -> Any:
+                      **kwargs: Any) -> BaseAlgorithm:
     """``algo_class(algo).load(path, env, device="cpu", **kwargs)`` without unpickling.
 
     Args:

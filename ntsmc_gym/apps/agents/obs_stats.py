@@ -22,13 +22,16 @@ import os
 import pickle
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ntsmc_gym.apps.outputs import atomic_write_text
 
 from .manifest import read_checked_json
+
+if TYPE_CHECKING:
+    from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
 __all__ = ["FORMAT", "ObsStats", "load_obs_stats", "load_trusted_vecnormalize",
            "save_obs_stats"]
@@ -117,7 +120,7 @@ class ObsStats:
                    ret_var=float(np.asarray(ret.var).reshape(-1)[0]),
                    ret_count=float(ret.count))
 
-    def to_vecnormalize(self, venv: Any, training: bool = True) -> Any:
+    def to_vecnormalize(self, venv: VecEnv, training: bool = True) -> VecNormalize:
         """Wrap ``venv`` in a ``VecNormalize`` carrying these statistics (resume)."""
         from stable_baselines3.common.vec_env import VecNormalize
 

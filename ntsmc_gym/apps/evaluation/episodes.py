@@ -19,7 +19,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -34,6 +34,9 @@ from .predictors import make_predictor
 from .resolved import ResolvedPolicy, resolve_policy
 from .settings import EvalSettings, make_env
 from .stats import summarize  # noqa: F401 - re-exported for plots and summary
+
+if TYPE_CHECKING:
+    from stable_baselines3.common.type_aliases import PolicyPredictor
 
 __all__ = [
     "DEFAULT_BATCH",
@@ -128,7 +131,7 @@ class EpisodeTask:
                              f"{self.policy.scenario!r}, not {self.scenario!r}")
 
 
-def predictor_for(policy: ResolvedPolicy, env: Any) -> Any:
+def predictor_for(policy: ResolvedPolicy, env: Any) -> PolicyPredictor:
     """Build what ``policy`` describes on ``env`` (no lookup: the gains are in it)."""
     if policy.kind == "controller":
         return make_policy(policy.name, env, **policy.gains())

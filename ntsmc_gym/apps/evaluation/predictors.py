@@ -30,7 +30,7 @@ import json
 import os
 import zipfile
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -42,6 +42,9 @@ from ntsmc_gym.apps.agents.paths import model_stem, obs_stats_path
 from ntsmc_gym.apps.gains import gains_path, resolve_gains
 from ntsmc_gym.apps.registry import AGENTS, BASELINE_DIR, CONTROLLERS, GAINS_DIR
 from ntsmc_gym.policies import make_policy
+
+if TYPE_CHECKING:
+    from stable_baselines3.common.type_aliases import PolicyPredictor
 
 __all__ = [
     "BASELINE_DIR",
@@ -255,7 +258,8 @@ def validate_policy_name(name: str) -> str:
                      f"{controller_names() + list(RL_BASELINES)} or a checkpoint .pt")
 
 
-def make_predictor(name: str, env: Any, params: dict[str, Any] | None = None) -> Any:
+def make_predictor(name: str, env: Any, params: dict[str, Any] | None = None
+                   ) -> PolicyPredictor:
     """Build the predictor for ``name`` on ``env`` (see the module docstring); ``params``
     are a controller's gains (fields of its config dataclass)."""
     kind = validate_policy_name(name)

@@ -112,7 +112,7 @@ class TrainConfig:
     reward: dict[str, Any] = field(default_factory=dict)
     env: dict[str, Any] = field(default_factory=dict)
 
-    def agent_spec(self, resolve: bool = True) -> Any:
+    def agent_spec(self, resolve: bool = True) -> AgentSpec:
         """The :class:`~.agent.AgentSpec` of this run (``ValueError`` on bad options); with
         ``resolve`` the base's gains are looked up (``resolve_gains``) and frozen into it.
         It records the robot, scenario and observer trained on (:attr:`~.agent.AgentSpec.

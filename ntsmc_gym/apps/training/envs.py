@@ -11,7 +11,7 @@ from __future__ import annotations
 import json
 import signal
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import gymnasium as gym
 
@@ -20,6 +20,9 @@ from ntsmc_gym.apps.signals import children_ignore_sigint, unblock_sigint
 from ntsmc_gym.rollout import make_env
 
 from .config import TrainConfig
+
+if TYPE_CHECKING:
+    from stable_baselines3.common.vec_env import VecEnv
 
 __all__ = ["EnvThunk", "close_vec_env", "make_env_fn", "make_vec_env"]
 
@@ -77,7 +80,8 @@ def make_env_fn(env_kwargs: dict[str, Any], observer: str, seed: int, monitor: b
                     ignore_sigint, text)
 
 
-def make_vec_env(cfg: TrainConfig, agent: Any = None, *, vector: bool | None = None) -> Any:
+def make_vec_env(cfg: TrainConfig, agent: AgentSpec | None = None, *,
+                 vector: bool | None = None) -> VecEnv:
     """``cfg.n_envs`` training envs seeded ``cfg.seed + i`` (no normalization yet).
 
     With ``agent`` (an :class:`~.agent.AgentSpec`) and ``vector`` (default: when
