@@ -32,6 +32,7 @@ from ntsmc_gym.wrappers.factory import OBSERVERS as _OBSERVER_FACTORIES
 
 __all__ = [
     "AGENTS",
+    "ALGORITHMS",
     "BASELINE_DIR",
     "CONTROLLERS",
     "FAMILIES",
@@ -220,6 +221,11 @@ MAIN_POLICY = "nn-ntsmc"
 
 
 # ------------------------------------------------------------------ RL agents
+#: the Stable-Baselines3 algorithms the agents are trained with (their hyper-parameters and
+#: classes: :mod:`ntsmc_gym.apps.agents.algorithms`)
+ALGORITHMS: tuple[str, ...] = ("ppo", "sac", "td3")
+
+
 @dataclass(frozen=True)
 class AgentEntry:
     """A shipped SB3 agent (``ntsmc_gym/baselines/<name>/``).
@@ -232,11 +238,14 @@ class AgentEntry:
     """
 
     name: str
-    algo: Literal["ppo", "sac", "td3"]
+    algo: str
     base: str | None
     summary: str
 
     def __post_init__(self) -> None:
+        if self.algo not in ALGORITHMS:
+            raise ValueError(f"agent {self.name!r}: algo must be one of {list(ALGORITHMS)}, "
+                             f"got {self.algo!r}")
         if self.base is not None and self.base not in CONTROLLERS:
             raise ValueError(f"agent {self.name!r}: base {self.base!r} is not a controller")
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
+from ntsmc_gym.apps.registry import ALGORITHMS
 from ntsmc_gym.envs.knobs import number
 
 __all__ = [
@@ -22,7 +23,8 @@ __all__ = [
     "policy_kwargs",
 ]
 
-ALGOS = ("ppo", "sac", "td3")
+#: the algorithms (the registry's list)
+ALGOS = ALGORITHMS
 
 #: Algorithm -> keyword arguments of the SB3 constructor (besides ``policy_kwargs``, see
 #: :func:`policy_kwargs`). ``"action_noise_std"`` (TD3) becomes a NormalActionNoise.

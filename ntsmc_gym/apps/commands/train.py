@@ -7,6 +7,7 @@ import json
 from typing import TYPE_CHECKING, Any
 
 from ntsmc_gym.apps.errors import UserError, user_errors
+from ntsmc_gym.apps.registry import ALGORITHMS
 from ntsmc_gym.apps.training import TrainConfig, check_inputs, train
 from ntsmc_gym.apps.training.config import HYPERPARAMS, check_hyperparam
 from ntsmc_gym.apps.training.sweep import seed_configs, train_seeds
@@ -64,7 +65,7 @@ def hyperparam(text: str) -> tuple[str, object]:
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--algo", required=True, choices=("ppo", "sac", "td3"))
+    p.add_argument("--algo", required=True, choices=ALGORITHMS)
     p.add_argument("--scenario", default="full", help=scenario_help("full"))
     p.add_argument("--observer", default="adaptive", help=observer_help())
     p.add_argument("--robot", default="puma560", help=robot_help())

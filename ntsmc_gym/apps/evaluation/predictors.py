@@ -40,7 +40,7 @@ from ntsmc_gym.apps.agents.manifest import MANIFEST, _read, check_shipped
 from ntsmc_gym.apps.agents.obs_stats import load_obs_stats, load_trusted_vecnormalize
 from ntsmc_gym.apps.agents.paths import model_stem, obs_stats_path
 from ntsmc_gym.apps.gains import gains_path, resolve_gains
-from ntsmc_gym.apps.registry import AGENTS, BASELINE_DIR, CONTROLLERS, GAINS_DIR
+from ntsmc_gym.apps.registry import AGENTS, ALGORITHMS, BASELINE_DIR, CONTROLLERS, GAINS_DIR
 from ntsmc_gym.policies import make_policy
 
 if TYPE_CHECKING:
@@ -143,7 +143,7 @@ def detect_algo(path: str | os.PathLike) -> str:
     if cfg.is_file():
         try:
             algo = json.loads(cfg.read_text())["config"]["algo"]
-            if algo in ("ppo", "sac", "td3"):
+            if algo in ALGORITHMS:
                 return algo
         except (ValueError, KeyError, TypeError, OSError):
             pass

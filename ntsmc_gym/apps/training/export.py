@@ -44,6 +44,7 @@ from ntsmc_gym.apps.agents.paths import (
     train_state_path,
 )
 from ntsmc_gym.apps.outputs import atomic_write_json, check_output_path
+from ntsmc_gym.apps.registry import AGENTS
 
 from .config import ALGOS, TrainConfig, train_command_line
 from .evaluation import EvalHistory
@@ -52,7 +53,7 @@ __all__ = ["BASELINE_NAMES", "WHICH", "PreparedExport", "baselines_table", "expo
            "prepare_export", "write_export"]
 
 #: the shipped agents, in table order
-BASELINE_NAMES = ("ppo", "sac", "td3", "ppo-residual", "sac-residual", "td3-residual")
+BASELINE_NAMES = tuple(AGENTS)
 
 WHICH = ("best_model", "model")
 
