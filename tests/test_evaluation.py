@@ -339,7 +339,7 @@ def test_comparison_plots_give_every_policy_its_own_colour(tmp_path, monkeypatch
         figures.append(fig)
         return path
 
-    monkeypatch.setattr(plots, "_save", keep)
+    monkeypatch.setattr(plots, "save_figure", keep)
     policies = [f"p{i}" for i in range(16)]
     keys = [k for k, _, _ in plots.COMPARISON_METRICS] + ["chattering_norm"]
     rows = [{"policy": p, "scenario": "full", **{k: 1.0 + i for k in keys}}

@@ -94,7 +94,7 @@ class Ranged:
         if not ok:
             where = self.text if self.lo_open else f"from {self.text}"
             raise argparse.ArgumentTypeError(f"expected {kind} {where}{why}, got "
-                                             f"{_short(text)}")
+                                             f"{short_repr(text)}")
         return v + 0.0 if self.cast is float else v  # -0.0 -> 0.0
 
 
@@ -102,7 +102,7 @@ def _fmt_bound(x: float) -> str:
     return str(int(x)) if float(x).is_integer() and abs(x) < 1e16 else f"{x:g}"
 
 
-def _short(text: str, limit: int = 60) -> str:
+def short_repr(text: str, limit: int = 60) -> str:
     """``repr(text)``, cut to ``limit`` characters (a 5000-digit number is not echoed)."""
     r = repr(text)
     return r if len(r) <= limit else f"{r[:limit - 5]}...{r[-1]} ({len(text)} characters)"

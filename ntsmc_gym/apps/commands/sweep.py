@@ -21,7 +21,6 @@ from ntsmc_gym.envs.scenarios import SCENARIOS
 from . import COMMANDS
 from ._common import (
     EPISODES,
-    _short,
     add_agent_arguments,
     add_backend_arguments,
     add_env_arguments,
@@ -35,6 +34,7 @@ from ._common import (
     policy_help,
     resolve_workers,
     scenario_help,
+    short_repr,
 )
 
 NAME = "sweep"
@@ -50,7 +50,7 @@ def value_list(text: str) -> list[str]:
     items = csv_list(text)
     long = [v for v in items if len(v) > MAX_VALUE_CHARS]
     if long:
-        raise argparse.ArgumentTypeError(f"value {_short(long[0])} is longer than "
+        raise argparse.ArgumentTypeError(f"value {short_repr(long[0])} is longer than "
                                          f"{MAX_VALUE_CHARS} characters")
     return items
 

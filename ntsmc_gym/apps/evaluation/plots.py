@@ -55,7 +55,8 @@ def _line_style(i: int) -> str:
     return "-" if i < 10 else "-."
 
 
-def _save(fig, path: str | os.PathLike) -> Path:
+def save_figure(fig, path: str | os.PathLike) -> Path:
+    """Write ``fig`` to ``path`` atomically and close it."""
     try:
         with atomic_path(path) as tmp:
             fig.savefig(tmp, dpi=DPI, bbox_inches="tight")
@@ -90,7 +91,7 @@ def plot_tracking(traces: Mapping[str, EpisodeTrace], path: str | os.PathLike,
         ax.plot(first.t, first.q_ref[:, j], "k--", lw=1.0, label="reference")
         ax.set_ylabel(f"q{j + 1} (rad)")
     axes[0].legend(fontsize=7, ncol=3)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_error(traces: Mapping[str, EpisodeTrace], path: str | os.PathLike,
@@ -106,7 +107,7 @@ def plot_error(traces: Mapping[str, EpisodeTrace], path: str | os.PathLike,
                 ax.axhline(delta, color="grey", ls=":", lw=0.8)
                 ax.axhline(-delta, color="grey", ls=":", lw=0.8)
             ax.set_ylabel(f"e{j + 1} (rad)")
-        return _save(fig, path)
+        return save_figure(fig, path)
     fig, ax = plt.subplots(figsize=(10, 4))
     colors = policy_colors(list(traces))
     for i, (label, tr) in enumerate(traces.items()):
@@ -118,7 +119,7 @@ def plot_error(traces: Mapping[str, EpisodeTrace], path: str | os.PathLike,
     ax.set_ylabel("max_j |e_j| (rad)")
     ax.set_title(title)
     ax.legend(fontsize=7, ncol=3)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_torques(traces: Mapping[str, EpisodeTrace], path: str | os.PathLike,
@@ -133,7 +134,7 @@ def plot_torques(traces: Mapping[str, EpisodeTrace], path: str | os.PathLike,
                     color=colors[label])
         ax.set_ylabel(f"τ{j + 1} (N·m)")
     axes[0].legend(fontsize=7, ncol=3)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_estimation(traces: Mapping[str, EpisodeTrace], path: str | os.PathLike,
@@ -154,7 +155,7 @@ def plot_estimation(traces: Mapping[str, EpisodeTrace], path: str | os.PathLike,
     a1.set_yscale("log")
     a2.set_yscale("log")
     a1.legend(fontsize=7, ncol=3)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 COMPARISON_METRICS = (("rmse", "RMSE (rad)", True), ("max_abs_error", "max |e| (rad)", True),
@@ -194,7 +195,7 @@ def plot_comparison(rows: Sequence[Mapping[str, Any]], path: str | os.PathLike,
     fig.tight_layout(rect=(0, 0, 1, 0.95))
     fig.legend(handles, names, loc="upper center", ncol=min(len(policies), 9), fontsize=8,
                bbox_to_anchor=(0.5, 0.965))
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_pareto(rows: Sequence[Mapping[str, Any]], path: str | os.PathLike,
@@ -226,7 +227,7 @@ def plot_pareto(rows: Sequence[Mapping[str, Any]], path: str | os.PathLike,
     fig.tight_layout(rect=(0, 0, 1, 0.86))
     fig.legend(handles, names, loc="upper center", ncol=min(len(policies), 9), fontsize=8,
                bbox_to_anchor=(0.5, 0.94))
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_joint_rmse(rows: Sequence[Mapping[str, Any]], path: str | os.PathLike,
@@ -239,7 +240,7 @@ def plot_joint_rmse(rows: Sequence[Mapping[str, Any]], path: str | os.PathLike,
     ax.set_xlabel("joint")
     ax.set_ylabel("RMSE (rad)")
     ax.set_title(title)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def save_gif(frames: Sequence[np.ndarray], path: str | os.PathLike, fps: float) -> Path:

@@ -100,13 +100,6 @@ def check_inputs(policies: Sequence[str], scenarios: Sequence[str], seed: int,
                        allow_mismatch=allow_mismatch)
 
 
-def _settings_dict(settings: EvalSettings) -> dict[str, Any]:
-    return {"robot": settings.robot, "observer": settings.observer,
-            "episode_seconds": settings.episode_seconds, "delta": settings.delta,
-            "gains": settings.gains,
-            "env_options": dict(settings.env_options)}
-
-
 def _print_rows(rows: Sequence[Mapping[str, Any]]) -> None:
     head = ["seed"] + [f"{h} ({u})" for h, u, _ in METRICS.values()] + ["ended early"]
     body = [[str(r["seed"])]
@@ -164,7 +157,7 @@ def evaluate_command(policy: str, scenario: str, episodes: int, seed: int,
         atomic_write_text(staging / "report.md", report + "\n")
         write_json({"command": command, "provenance": prov,
                     "policy": policy, "scenario": scenario, "seeds": seeds,
-                    "settings": _settings_dict(settings), "resolved": resolved.to_json(),
+                    "settings": settings.to_json(), "resolved": resolved.to_json(),
                     "batch": batch, "wall_time_s": wall,
                     "rows": rows,
                     "summary": summary[scenario][label],
@@ -227,7 +220,7 @@ def compare_command(policies: Sequence[str], scenarios: Sequence[str], episodes:
         atomic_write_text(staging / "report.md", report + "\n")
         write_json({"command": command, "provenance": prov,
                     "policies": list(policies), "scenarios": list(scenarios),
-                    "seeds": seeds, "settings": _settings_dict(settings),
+                    "seeds": seeds, "settings": settings.to_json(),
                     "resolved": resolved.to_json(), "batch": batch,
                     "wall_time_s": wall,
                     "rows": rows, "summary": summary}, staging / "results.json")

@@ -36,6 +36,12 @@ class EvalSettings:
     env_options: tuple[tuple[str, Any], ...] = ()
     gains: str = "tuned"
 
+    def to_json(self) -> dict[str, Any]:
+        """A JSON-ready record (``results.json``'s ``settings``)."""
+        return {"robot": self.robot, "observer": self.observer,
+                "episode_seconds": self.episode_seconds, "delta": self.delta,
+                "gains": self.gains, "env_options": dict(self.env_options)}
+
     def env_kwargs(self, scenario: str) -> dict[str, Any]:
         kw: dict[str, Any] = dict(robot=self.robot, scenario=scenario, **dict(self.env_options))
         if self.episode_seconds is not None:

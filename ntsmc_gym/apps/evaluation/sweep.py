@@ -25,7 +25,7 @@ from ntsmc_gym.apps.provenance import provenance
 from .episodes import DEFAULT_BATCH, EpisodeTask, run_tasks
 from .files import write_csv, write_json
 from .resolved import ResolvedRun, resolve_run
-from .runs import _settings_dict, progress_bar
+from .runs import progress_bar
 from .settings import EvalSettings
 from .sweep_plan import (
     BREAK_FACTOR,
@@ -127,7 +127,7 @@ def sweep_command(plan: SweepPlan, policies: Sequence[str], episodes: int, seed:
                                 "env_options": dict(v.overrides), "added": v.added}
                                for v in plan.values],
                     "policies": list(policies), "labels": labels, "seeds": seeds,
-                    "settings": _settings_dict(settings),
+                    "settings": settings.to_json(),
                     "resolved": {label: run.to_json() for label, run in resolved.items()},
                     "batch": batch, "wall_time_s": wall,
                     "rows": rows, "summary": summary, "breaking_points": points,

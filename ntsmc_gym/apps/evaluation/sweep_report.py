@@ -65,7 +65,7 @@ def plot_curve(summary: Mapping[str, Mapping[str, Any]], plan: SweepPlan,
     ax.set_title(f"{ylabel} vs {plan.knob} on {plan.scenario} (mean, 95 % CI)", fontsize=10)
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)
-    return plots._save(fig, path)
+    return plots.save_figure(fig, path)
 
 
 def value_name(plan: SweepPlan, v: SweepValue) -> str:
