@@ -15,13 +15,13 @@ of a comparison across scenarios: it is recorded, never refused.
 
 from __future__ import annotations
 
-import hashlib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from ntsmc_gym.apps.agents.agent import agent_path, load_agent_spec
+from ntsmc_gym.apps.agents.manifest import sha256
 from ntsmc_gym.apps.registry import SCENARIOS, kind_of
 from ntsmc_gym.envs.scenarios import ArmTrackingConfig
 
@@ -116,14 +116,6 @@ class ResolvedRun:
                 "warnings": list(self.warnings)}
 
 
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
-
-
 def trained_on(path: Path) -> dict[str, Any]:
     """The robot, scenario and observer recorded for the model at ``path`` (``None`` for
     what the record does not say, or all ``None`` without a record)."""
@@ -152,7 +144,7 @@ def resolve_policy(name: str, scenario: str, settings: EvalSettings) -> Resolved
                               params=tuple(sorted(params.items())), gains_source=source)
     path = (baseline_checkpoint(name) if kind == "agent" else Path(name)).resolve()
     return ResolvedPolicy(name, label, kind, family, scenario, gains_source="checkpoint",
-                          checkpoint=str(path), sha256=_sha256(path),
+                          checkpoint=str(path), sha256=sha256(path),
                           trained_on=tuple(trained_on(path).items()))
 
 
