@@ -15,6 +15,7 @@ of a comparison across scenarios: it is recorded, never refused.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -184,7 +185,18 @@ def resolve_run(policies: Sequence[str], scenarios: Sequence[str], seeds: Sequen
         kw.pop("robot")
         kw.pop("scenario")
         env_flat[sc] = ArmTrackingConfig.from_scenario(sc, **kw).flat()
-    cells = tuple(resolve_policy(p, sc, settings) for sc in scenarios for p in policies)
+    first: dict[str, ResolvedPolicy] = {}  # an agent is the same file on every scenario
+    cells_list = []
+    for sc in scenarios:
+        for p in policies:
+            known = first.get(p)
+            if known is not None and known.kind != "controller":
+                cells_list.append(dataclasses.replace(known, scenario=sc))
+            else:
+                cell = resolve_policy(p, sc, settings)
+                first.setdefault(p, cell)
+                cells_list.append(cell)
+    cells = tuple(cells_list)
     warnings = []
     for c in cells:
         if c.kind != "controller" and c.scenario == scenarios[0]:
