@@ -16,6 +16,7 @@ from gymnasium.vector.utils import batch_space
 
 import ntsmc_gym
 from ntsmc_gym.filters import (
+    DivergenceGuard,
     MerweScaledSigmaPoints,
     SageHusaBank,
     SageHusaNoiseEstimator,
@@ -34,6 +35,9 @@ from ntsmc_gym.wrappers import (
 )
 
 ENV_KW = {"scenario": "full", "episode_seconds": 0.1}  # 50 control steps: autoresets happen
+#: every disturbance of ``full`` x3 (the adaptive filter's divergence, tests/test_divergence_guard)
+TRIPLE = {"dist_sine": 0.06, "dist_step": 0.06, "dist_ou": 0.06, "ee_force": (0.0, 0.0, -30.0),
+          "dist_step_time": 0.02, "ee_force_time": 0.03}
 
 
 # ---------------------------------------------------------------- the test double
@@ -461,11 +465,17 @@ OBSERVER_CASES = [
     ("oracle", {}, {"measure_velocity": True}),
     ("augmented", {"covariances": "fixed", "disturbance_std": 2e-3}, {"measure_velocity": True}),
     ("fd", {"cutoff_hz": 20.0}, {"measure_velocity": True}),
+    ("adaptive-qr", {}, {}),
+    # an eager divergence guard under tripled disturbances: it trips (and recovers) on every
+    # row within the episodes, so the recovery path is held to the single observer too
+    ("adaptive", {"guard": DivergenceGuard(boundary=0.05, growth=1.0)}, TRIPLE),
+    ("augmented", {"guard": DivergenceGuard(boundary=0.05, growth=1.0)}, TRIPLE),
 ]
 
 
 @pytest.mark.parametrize(("name", "options", "env_extra"), OBSERVER_CASES,
-                         ids=[f"{c[0]}{'-mv' if c[2] else ''}" for c in OBSERVER_CASES])
+                         ids=[f"{c[0]}{'-mv' if c[2].get('measure_velocity') else ''}"
+                              f"{'-guard' if 'guard' in c[1] else ''}" for c in OBSERVER_CASES])
 def test_vector_rows_equal_the_single_observer_bit_for_bit(tmp_path, name, options, env_extra):
     """3 rows, 110 steps: two autoresets per row and row 1 reset mid-episode at step 20 (the
     others go on); every observation and ``info["ukf"]`` entry of every row equals the
@@ -477,6 +487,9 @@ def test_vector_rows_equal_the_single_observer_bit_for_bit(tmp_path, name, optio
     assert [sum(e[0] == "reset" for e in ev) for ev in events] == [3, 3, 3]
     for row_events in events:
         _replay_single(name, options, env_kw, row_events)
+    if "guard" in options:  # the recovery path was taken, on every row
+        assert all(any(ev[3] is not None and ev[3]["guard_tripped"] for ev in row_events)
+                   for row_events in events)
 
 
 @pytest.mark.parametrize("name", ["adaptive", "augmented", "oracle"])

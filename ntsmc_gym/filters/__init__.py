@@ -18,7 +18,9 @@ scipy's LAPACK only).
   together (one process-model call on all ``B (2L+1)`` points, batched factorizations,
   per-filter failures reported as a mask instead of raised; row ``i`` of a bank equals a
   bank of 1 bit for bit), with :class:`SageHusaBank` (the diagonal innovation-form
-  Sage-Husa R of the adaptive arm observer, per filter).
+  Sage-Husa R of the adaptive arm observer, per filter) and :class:`SageHusaQRBank` (Sage and
+  Husa's Q and R with the noise means), each with an optional :class:`DivergenceGuard`
+  (per-filter detection of a run-away R and recovery: R rolled back, Q inflated).
 
 Example::
 
@@ -29,7 +31,8 @@ Example::
         ukf.update(z)
 """
 
-from .bank import BankNoiseEstimator, SageHusaBank, UKFBank
+from .bank import BankNoiseEstimator, SageHusaBank, SageHusaQRBank, UKFBank
+from .guard import DivergenceGuard
 from .linalg import FilterNumericalError, chol_solve, cholesky_jitter, floor_eigenvalues
 from .noise import InnovationMatchingEstimator, SageHusaNoiseEstimator
 from .sigma_points import MerweScaledSigmaPoints
@@ -37,11 +40,13 @@ from .ukf import NoiseEstimator, UnscentedKalmanFilter
 
 __all__ = [
     "BankNoiseEstimator",
+    "DivergenceGuard",
     "FilterNumericalError",
     "InnovationMatchingEstimator",
     "MerweScaledSigmaPoints",
     "NoiseEstimator",
     "SageHusaBank",
+    "SageHusaQRBank",
     "SageHusaNoiseEstimator",
     "UKFBank",
     "UnscentedKalmanFilter",

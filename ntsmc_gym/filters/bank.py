@@ -13,7 +13,11 @@ noise ``R`` (B, m, m); the equations of :class:`~ntsmc_gym.filters.UnscentedKalm
   ``u`` holds every filter's input), ``x = Wm @ Xf``, ``P = sum Wc dX dX^T + Q``;
 * ``update(z, rows)``: ``S = P[:m, :m] + R`` (a stacked Cholesky test), one stacked solve
   for ``S^-1 [P_xz^T, y]``, ``x += K y``, ``P -= K S K^T``, NIS ``y^T S^-1 y``; then the
-  optional noise estimator (:class:`SageHusaBank`) adapts ``R`` of the updated filters.
+  optional noise estimator (:class:`SageHusaBank`, :class:`SageHusaQRBank` in
+  :mod:`.bank_noise`) adapts ``R`` (and ``Q``) of the updated filters.
+* noise means (``None`` unless an estimator sets them, e.g. :class:`SageHusaQRBank`):
+  ``q_mean`` (B, L) is added to every propagated mean, ``r_mean`` (B, m) to every predicted
+  measurement ``x[:m]``.
 
 ``rows`` (a (B,) bool mask, default all) names the filters that step; the others are left
 exactly as they were. A numerical failure of one filter never raises: a factorization that
@@ -37,11 +41,11 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from .bank_noise import SageHusaBank, SageHusaQRBank
 from .linalg import as_covariance
-from .noise import SageHusaNoiseEstimator
 from .sigma_points import MerweScaledSigmaPoints
 
-__all__ = ["BankNoiseEstimator", "SageHusaBank", "UKFBank"]
+__all__ = ["BankNoiseEstimator", "SageHusaBank", "SageHusaQRBank", "UKFBank"]
 
 #: ``fx(X, u) -> X_next``: ``X`` the stacked points ``(B (2L+1), L)``, ``u`` the inputs.
 BankProcessFn = Callable[[np.ndarray, Any], np.ndarray]
@@ -124,7 +128,8 @@ class UKFBank:
     Attributes (per filter, leading axis ``B``): ``x``, ``P``, ``Q``, ``R``, ``x_prior``,
     ``P_prior`` (after predict), ``y`` (innovation), ``S`` (innovation covariance), ``Pzz``
     (``S - R``), ``z_pred``, ``z``, ``K`` (B, L, m), ``nis`` (B,; NaN before the first
-    update), ``n_steps`` and ``n_repairs`` (updates and jitter repairs since the reset).
+    update), ``n_steps`` and ``n_repairs`` (updates and jitter repairs since the reset),
+    ``q_mean`` (B, L) and ``r_mean`` (B, m), the noise means (``None``: zero).
     """
 
     def __init__(self, fx: BankProcessFn, batch: int, Q: Any, R: Any, x0: Any, P0: Any, *,
@@ -153,6 +158,9 @@ class UKFBank:
         self._half_wc = 0.5 * self.Wc[:, None]
         self._wm_nonzero = bool(np.all(self.Wm != 0.0))
         self.noise_estimator = noise_estimator
+        #: process- and measurement-noise means (``None``: zero; set by a noise estimator)
+        self.q_mean: np.ndarray | None = None
+        self.r_mean: np.ndarray | None = None
         B, L, m = self.batch, self.dim_x, self.dim_z
         self.Q, self.R = np.zeros((B, L, L)), np.zeros((B, m, m))
         self.x, self.P = np.zeros((B, L)), np.zeros((B, L, L))
@@ -306,6 +314,8 @@ class UKFBank:
                 self.n_repairs = self.n_repairs + (rows & ~failed & (jitter > 0.0))
                 if failed.any():
                     rows, full = rows & ~failed, False
+        if self.q_mean is not None:
+            xm = xm + self.q_mean
         self.x = self.x_prior = _put(self.x, xm, rows, full)
         self.P = self.P_prior = _put(self.P, P, rows, full)
         return failed
@@ -358,6 +368,8 @@ class UKFBank:
         if not full and not np.count_nonzero(rows):
             return failed
         zp, Pzz = self.x[:, :m], self.P[:, :m, :m]
+        if self.r_mean is not None:
+            zp = zp + self.r_mean
         with np.errstate(all="ignore"):
             S = Pzz + self.R
             y = z - zp
@@ -394,96 +406,3 @@ class UKFBank:
         return (f"UKFBank(batch={self.batch}, dim_x={self.dim_x}, dim_z={self.dim_z}, "
                 f"points={self.points!r}, noise_estimator={self.noise_estimator!r})")
 
-
-class SageHusaBank:
-    """Sage-Husa estimate of a diagonal ``R``, per filter of a :class:`UKFBank`: the
-    configuration of the adaptive arm observer (classical innovation form, ``adapt="R"``,
-    ``diagonal=True`` of :class:`~ntsmc_gym.filters.SageHusaNoiseEstimator`, the same
-    numbers to the last bit). Per filter, after each update::
-
-        d_k = (1 - b) / (1 - b**(k + 1 + prior_count))
-        c   = min(1, nis_clip / NIS)                      (Huber-type weight; 1 without clip)
-        R_k = diag(max(R_{k-1} + d_k (c y*y - diag(P_zz) - R_{k-1}), floor))
-
-    ``floor = max(abs_floor, rel_floor * min diag R)`` of the ``R`` at the filter's reset;
-    ``safeguard="skip"`` keeps ``R_{k-1}`` when an entry falls below the floor instead.
-    Per-filter counters ``k``, ``n_clipped``, ``n_skipped`` (B,) restart at each reset.
-
-    Args:
-        b: fading factor in ``[0.9, 1)``. prior_count: pseudo-sample weight of the initial R.
-        nis_clip: NIS above which the weight applies (``None``: never).
-        safeguard, rel_floor, abs_floor: as for :class:`SageHusaNoiseEstimator`.
-    """
-
-    def __init__(self, b: float = 0.98, *, prior_count: float = 0.0,
-                 nis_clip: float | None = None, safeguard: str = "floor",
-                 rel_floor: float = 1e-3, abs_floor: float = 1e-14) -> None:
-        # the single estimator's checks, messages and defaults, for the same configuration
-        SageHusaNoiseEstimator(b=b, adapt="R", method="innovation", diagonal=True,
-                               prior_count=prior_count, nis_clip=nis_clip, safeguard=safeguard,
-                               rel_floor=rel_floor, abs_floor=abs_floor)
-        self.b, self.prior_count, self.nis_clip = b, prior_count, nis_clip
-        self.safeguard, self.rel_floor, self.abs_floor = safeguard, rel_floor, abs_floor
-        self.k = self.n_clipped = self.n_skipped = np.zeros(0, dtype=np.int64)
-        self.floor = np.zeros(0)
-        self._table = np.zeros(0)
-        self._top = 0  # an upper bound of k (no reduction per step)
-
-    def weight(self, k: np.ndarray) -> np.ndarray:
-        """``d_k`` for integer ``k`` (any shape), from a table computed with Python floats
-        exactly as the single estimator computes each one."""
-        k = np.asarray(k)
-        self._extend(int(k.max(initial=0)))
-        return self._table[k]
-
-    def _extend(self, top: int) -> None:
-        """Make the table of ``d_k`` cover ``k <= top``."""
-        if top >= self._table.size:
-            size = max(4096, 2 * (top + 1))
-            b, p = self.b, self.prior_count
-            self._table = np.array([(1.0 - b) / (1.0 - b ** (j + 1 + p)) for j in range(size)])
-
-    def reset(self, bank: UKFBank, rows: np.ndarray) -> None:
-        """Restart the statistics of the filters in ``rows`` from their current ``R``."""
-        if self.k.shape != (bank.batch,):
-            self.k, self.floor = np.zeros(bank.batch, dtype=np.int64), np.zeros(bank.batch)
-            self.n_clipped = np.zeros(bank.batch, dtype=np.int64)
-            self.n_skipped = np.zeros(bank.batch, dtype=np.int64)
-        floor = np.maximum(self.abs_floor, self.rel_floor * bank.R.diagonal(0, 1, 2).min(axis=1))
-        self.floor = np.where(rows, floor, self.floor)
-        self.k = np.where(rows, 0, self.k)
-        self.n_clipped = np.where(rows, 0, self.n_clipped)
-        self.n_skipped = np.where(rows, 0, self.n_skipped)
-
-    def update(self, bank: UKFBank, rows: np.ndarray) -> None:
-        """Adapt ``bank.R`` of the filters in ``rows`` from the update just performed."""
-        self._extend(self._top)
-        d = self._table[self.k]
-        term = bank.y * bank.y
-        if self.nis_clip is not None:
-            clip = self.nis_clip
-            over = bank.nis > clip  # NaN compares False: no clip
-            if np.count_nonzero(over):
-                # min(1, clip / NIS): clip / NIS above the clip, exactly 1.0 below
-                term *= (clip / np.maximum(bank.nis, clip))[:, None]
-                self.n_clipped = self.n_clipped + (rows & over)
-        term -= bank.Pzz.diagonal(0, 1, 2)
-        r = bank.R.diagonal(0, 1, 2)
-        term -= r  # (1 - d) R + d term, as R + d (term - R)
-        term *= d[:, None]
-        term += r
-        apply = rows
-        if self.safeguard == "skip":
-            keep = term.min(axis=1) >= self.floor  # NaN also skips
-            self.n_skipped = self.n_skipped + (rows & ~keep)
-            apply = rows & keep
-        m = term.shape[1]
-        new = np.zeros((term.shape[0], m, m))
-        np.maximum(term, self.floor[:, None], out=new.reshape(term.shape[0], -1)[:, :: m + 1])
-        bank.set_noise("R", new, apply, validate=False)
-        self.k = self.k + rows
-        self._top += 1
-
-    def __repr__(self) -> str:
-        return (f"SageHusaBank(b={self.b}, prior_count={self.prior_count}, "
-                f"nis_clip={self.nis_clip}, safeguard={self.safeguard!r})")

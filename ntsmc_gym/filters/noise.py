@@ -26,6 +26,11 @@ poorly identifiable (an innovation can be blamed on either), so the default is
 ``adapt="R"`` with Q fixed.  ``adapt="Q"``, ``"RQ"`` and ``"alternate"`` (blocks of
 ``alternate_period`` updates adapting R, then Q) are available for experiments.
 
+The arm observers run the batched forms of :mod:`.bank_noise` (``SageHusaBank``, diagonal
+innovation-form ``R``; ``SageHusaQRBank``, ``Q`` and ``R`` with the noise means) with the
+divergence guard of :mod:`.guard`: with ``Q`` fixed, an unmodelled acceleration whose mean
+square reaches the process noise's leaves the ``R`` estimate without a fixed point.
+
 :class:`InnovationMatchingEstimator` (Mehra 1972; Mohamed & Schwarz 1999): sliding
 window of ``N`` innovations, ``C = mean(y y^T)``, ``R = C - mean(P_zz)``, ``Q = K C K^T``.
 

@@ -19,7 +19,10 @@ measurement ``z = q`` (or ``[q, dq]``), additive noise. ``tau`` is the torque ac
 * ``P0``: as the UKF's for ``[q, dq]``; ``d`` starts at 0 with std
   ``initial_disturbance_std * tau_max`` (default 0.05: the ``full`` scenario's lumped error is
   5-10 % of the limits).
-* ``R``: Sage-Husa as in the ``"adaptive"`` observer (``covariances="fixed"`` keeps it).
+* ``R``: Sage-Husa as in the ``"adaptive"`` observer, with its divergence guard (``guard``;
+  ``covariances="fixed"`` keeps ``R``). A torque that moves faster than the random walk of
+  ``d`` follows is the same unmodelled acceleration for this filter; the guard's ``Q``
+  inflation scales all three states ``[q_j, dq_j, d_j]`` of the joint.
 
 At every reset ``d`` starts from 0; a re-initialization after a numerical failure keeps the
 last finite estimate of ``d`` (and of ``dq``), so it need not relearn a bias it knew.
@@ -58,7 +61,7 @@ class AugmentedUKFObservation(UKFObservation):
         initial_disturbance_std: initial std of ``d``, fraction of τ_max (> 0).
         **kwargs: the other options of :class:`~ntsmc_gym.wrappers.UKFObservation`
             (``P0_velocity_std``, ``alpha``, ``beta``, ``kappa``, ``b``, ``noise_estimator``,
-            ``torque_noise_fraction``, ``position_std``, ``velocity_std``).
+            ``torque_noise_fraction``, ``position_std``, ``velocity_std``, ``guard``).
 
     >>> import gymnasium as gym, ntsmc_gym
     >>> env = AugmentedUKFObservation(gym.make("ntsmc_gym/ArmTracking-v0"))

@@ -35,6 +35,8 @@ OBSERVERS: dict[str, Callable[..., gym.Env]] = {
     "fd": FiniteDifferenceObservation,
     "fixed": functools.partial(UKFObservation, covariances="fixed"),
     "adaptive": functools.partial(UKFObservation, covariances="adaptive"),
+    "adaptive-qr": functools.partial(UKFObservation, covariances="adaptive", adapt="QR",
+                                     guard=True),
     "oracle": OracleUKFObservation,
     "augmented": AugmentedUKFObservation,
 }
@@ -44,6 +46,7 @@ OBSERVER_CORES: dict[str, Callable[..., Any]] = {
     "fd": FiniteDifferenceCore,
     "fixed": functools.partial(UKFCore, covariances="fixed"),
     "adaptive": functools.partial(UKFCore, covariances="adaptive"),
+    "adaptive-qr": functools.partial(UKFCore, covariances="adaptive", adapt="QR", guard=True),
     "oracle": OracleUKFCore,
     "augmented": AugmentedUKFCore,
 }
@@ -62,7 +65,8 @@ def make_observer(env: gym.Env, name: str | os.PathLike = "adaptive", **kwargs) 
     """Wrap ``env`` with the named state estimator.
 
     ``"none"`` returns ``env`` unchanged (raw measurements); ``"fd"``
-    :class:`FiniteDifferenceObservation`; ``"fixed"`` / ``"adaptive"`` :class:`UKFObservation`;
+    :class:`FiniteDifferenceObservation`; ``"fixed"`` / ``"adaptive"`` :class:`UKFObservation`
+    (``"adaptive-qr"``: with Sage and Husa's Q and R, ``adapt="QR"``);
     ``"oracle"`` :class:`OracleUKFObservation` (analysis only); ``"augmented"``
     :class:`AugmentedUKFObservation` (also estimates the joint-torque disturbance, adds
     ``tau_dist_hat`` to the observation); any other string or path that

@@ -24,7 +24,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from ntsmc_gym.filters import SageHusaBank, UKFBank
+from ntsmc_gym.filters import DivergenceGuard, SageHusaBank, SageHusaQRBank, UKFBank
 from ntsmc_gym.spec import ArmTaskSpec
 
 from .cores import ObserverCore
@@ -42,6 +42,14 @@ class UKFCore(ObserverCore):
     ``noise_estimator`` (a single-filter :class:`~ntsmc_gym.filters.NoiseEstimator`, adaptive
     mode) needs ``batch == 1``: it is handed :attr:`view`, the filter seen as one
     :class:`~ntsmc_gym.filters.UnscentedKalmanFilter` (the single-env wrapper's path).
+
+    Adaptive mode: ``adapt="R"`` (default) estimates ``R`` (:class:`~ntsmc_gym.filters.
+    SageHusaBank`), ``adapt="QR"`` ``Q`` and ``R`` with the noise means ``noise_means``
+    (default ``"q"``) and the ``Q`` form ``q_form`` (default ``"scaled"``)
+    (:class:`~ntsmc_gym.filters.SageHusaQRBank`); ``guard`` is the divergence guard of
+    either (:class:`~ntsmc_gym.filters.DivergenceGuard`; ``True``: its defaults; off by
+    default for ``adaptive`` and ``augmented``, on for ``adaptive-qr``),
+    its ``Q`` inflation acting per joint (all states of joint ``j``).
     """
 
     def __init__(
@@ -61,8 +69,17 @@ class UKFCore(ObserverCore):
         torque_noise_fraction: float = 0.1,
         position_std: float = 1e-3,
         velocity_std: float = 0.03,
+        adapt: str = "R",
+        noise_means: str | None = None,
+        q_form: str | None = None,
+        guard: DivergenceGuard | bool = False,
     ) -> None:
         super().__init__(spec, batch)
+        if adapt not in ("R", "QR"):
+            raise ValueError(f"adapt must be 'R' or 'QR', got {adapt!r}")
+        for name, value in (("noise_means", noise_means), ("q_form", q_form)):
+            if value is not None and adapt != "QR":
+                raise ValueError(f"{name}={value!r} needs adapt='QR'")
         n = self.n
         self.dim_x = 2 * n + self._extra_dim()
         self.model = spec.nominal_model()
@@ -104,9 +121,19 @@ class UKFCore(ObserverCore):
                                  "estimate R with the built-in Sage-Husa, option b)")
             self.custom_estimator = noise_estimator
         elif self.mode == "adaptive":
-            estimator = SageHusaBank(b, nis_clip=chi2_quantile(self.dim_z), prior_count=20)
+            kw = {"nis_clip": chi2_quantile(self.dim_z), "prior_count": 20, "guard": guard,
+                  "groups": n}
+            estimator = (SageHusaBank(b, **kw) if adapt == "R" else
+                         SageHusaQRBank(b, means=noise_means or "q", q_form=q_form or "scaled",
+                                        **kw))
         elif noise_estimator is not None:
             raise ValueError("noise_estimator is only used with covariances='adaptive'")
+        if adapt != "R" and estimator is None:
+            raise ValueError(f"adapt={adapt!r} needs covariances='adaptive' (and no custom "
+                             "noise_estimator)")
+        self.adapt = adapt
+        #: the divergence guard's per-row state (``None``: no guard, or not adaptive)
+        self.guard = getattr(estimator, "guard", None)
         self._N = 2 * self.dim_x + 1  # sigma points per row
         self.fx = self._process_model()
         # validates Q/R (ValueError naming them) once, at construction
@@ -229,11 +256,20 @@ class UKFCore(ObserverCore):
 
     def record(self) -> dict[str, np.ndarray]:
         """``P_diag`` (B, L), ``R`` (B, m, m), ``Q`` (B, L, L), ``nis`` (B,; NaN before the
-        first update), ``reinitialized`` (B,) bool: new arrays."""
+        first update), ``reinitialized`` (B,) bool: new arrays. With the divergence guard
+        also ``guard_tripped`` (B,) bool (it recovered the row in this step),
+        ``guard_trips`` (B,) int (trips since the filter's reset) and ``guard_q_scale``
+        (B, n) (the cumulative factor on each joint's process noise)."""
         bank = self.bank
-        return {"P_diag": bank.P.diagonal(0, 1, 2).copy(), "R": bank.R.copy(),
-                "Q": bank.Q.copy(), "nis": bank.nis.copy(),
-                "reinitialized": self.reinitialized.copy()}
+        rec = {"P_diag": bank.P.diagonal(0, 1, 2).copy(), "R": bank.R.copy(),
+               "Q": bank.Q.copy(), "nis": bank.nis.copy(),
+               "reinitialized": self.reinitialized.copy()}
+        guard = self.guard
+        if guard is not None:
+            rec["guard_tripped"] = np.array(guard.tripped, dtype=bool)
+            rec["guard_trips"] = guard.n_trips.copy()
+            rec["guard_q_scale"] = guard.q_scale.copy()
+        return rec
 
 
 class OracleUKFCore(UKFCore):

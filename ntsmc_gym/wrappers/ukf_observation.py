@@ -42,6 +42,18 @@ channels), classical innovation form, Huber-type weight above the 99.9 % chi-squ
 quantile (the ``noise`` scenario has rare 10-sigma outliers), ``prior_count = 20`` (the
 initial guess counts as 20 samples, so the first innovations do not throw R around).
 
+Divergence guard (``guard``, on by default; :mod:`ntsmc_gym.filters.guard`): with Q fixed,
+an unmodelled acceleration ``a`` whose mean square reaches the process noise's,
+``<a^2> >= sigma_a^2``, leaves the Sage-Husa R without a fixed point (it grows without bound
+and the estimate drifts with it: 0.35-0.7 rad on ``full`` with every disturbance x3). The
+guard watches the lag-1 autocovariance of each channel's normalized innovation (it estimates
+``<a^2> / sigma_a^2``), and when it is past 1 and R has grown 4x meanwhile, or R leaves
+``1000 x`` its initial value, it rolls that channel's R back and scales the joint's Q up
+(``info["ukf"]["guard_trips"]``). On the default scenarios it trips on 4 of 20 seeds of
+``full`` and ``reaching`` (those where R ran away), never on the others
+(docs/estimation.md). ``"adaptive-qr"`` (``adapt="QR"``) estimates Q and R together
+(:class:`~ntsmc_gym.filters.SageHusaQRBank`).
+
 Recovery: if a filter step fails numerically (an indefinite covariance, a non-finite
 propagation, e.g. a diverging plant), the filter is re-initialized from the current
 measurement (velocity from the last finite estimate), ``info["ukf"]["reinitialized"]`` is
@@ -64,6 +76,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from ntsmc_gym.filters import DivergenceGuard
 from ntsmc_gym.spec import task_spec
 
 from .base import EstimatorObservation
@@ -94,15 +107,26 @@ class UKFObservation(EstimatorObservation):
         noise_estimator: custom single-filter estimator (adaptive mode), replaces the default
             Sage-Husa; it adapts :attr:`ukf` (one-episode wrapper only).
         torque_noise_fraction, position_std, velocity_std: knobs of :func:`default_covariances`.
+        adapt: ``"R"`` (Sage-Husa R, Q fixed; default) or ``"QR"`` (Sage and Husa's Q and R
+            with noise means, the ``"adaptive-qr"`` observer), adaptive mode only.
+        noise_means: with ``adapt="QR"``: ``"q"`` (default), ``"none"``, ``"r"`` or ``"qr"``
+            (:class:`~ntsmc_gym.filters.SageHusaQRBank`).
+        q_form: with ``adapt="QR"``: ``"scaled"`` (default: the default ``Q``'s shape per
+            joint, its level estimated within 0.1-100x) or ``"full"`` (the full matrix).
+        guard: the divergence guard of the adaptive estimate
+            (:class:`~ntsmc_gym.filters.DivergenceGuard`; ``True``: its defaults; ``False``,
+            the default of ``adaptive`` and ``augmented``: off, the estimator as it was
+            before the guard; the ``adaptive-qr`` observer turns it on).
 
     Observation: ``[q_hat, dq_hat, q_ref, dq_ref, ddq_ref]``, float32, layout in
     :attr:`obs_layout`.  ``info["ukf"]``: ``P_diag`` ``(2n,)``, ``R``, ``Q`` (copies),
     ``nis`` (normalized innovation squared; NaN at reset, before the first update),
-    ``reinitialized`` (bool).  The filter is re-initialized at every reset:
-    ``x0 = [z_q, 0]`` (or ``[z_q, z_dq]`` with measured velocities), ``P0`` from
-    :attr:`_P0`, Q/R back to their initial values. :attr:`ukf` is the filter
-    (:class:`~ntsmc_gym.wrappers.filter_view.FilterRowView`: ``x``, ``P``, ``Q``, ``R``,
-    ``nis``, ``y``, ``S``, ...), :attr:`core` the batched core it runs with batch 1.
+    ``reinitialized`` (bool); with the guard ``guard_tripped`` (bool, this step),
+    ``guard_trips`` (int, since the reset), ``guard_q_scale`` ``(n,)``. The filter is
+    re-initialized at every reset: ``x0 = [z_q, 0]`` (or ``[z_q, z_dq]`` with measured
+    velocities), ``P0`` from :attr:`_P0`, Q/R back to their initial values. :attr:`ukf` is
+    the filter (:class:`~ntsmc_gym.wrappers.filter_view.FilterRowView`: ``x``, ``P``, ``Q``,
+    ``R``, ``nis``, ``y``, ``S``, ...), :attr:`core` the batched core it runs with batch 1.
 
     >>> import gymnasium as gym, ntsmc_gym
     >>> env = UKFObservation(gym.make("ntsmc_gym/ArmTracking-v0", scenario="noise"), "adaptive")
@@ -132,17 +156,23 @@ class UKFObservation(EstimatorObservation):
         torque_noise_fraction: float = 0.1,
         position_std: float = 1e-3,
         velocity_std: float = 0.03,
+        adapt: str = "R",
+        noise_means: str | None = None,
+        q_form: str | None = None,
+        guard: DivergenceGuard | bool = False,
     ) -> None:
         gym.utils.RecordConstructorArgs.__init__(
             self, covariances=covariances, Q=Q, R=R, P0_velocity_std=P0_velocity_std,
             alpha=alpha, beta=beta, kappa=kappa, b=b, noise_estimator=noise_estimator,
             torque_noise_fraction=torque_noise_fraction, position_std=position_std,
-            velocity_std=velocity_std)
+            velocity_std=velocity_std, adapt=adapt, noise_means=noise_means, q_form=q_form,
+            guard=guard)
         self._init_core(env, UKFCore, covariances=covariances, Q=Q, R=R,
                         P0_velocity_std=P0_velocity_std, alpha=alpha, beta=beta, kappa=kappa,
                         b=b, noise_estimator=noise_estimator,
                         torque_noise_fraction=torque_noise_fraction,
-                        position_std=position_std, velocity_std=velocity_std)
+                        position_std=position_std, velocity_std=velocity_std, adapt=adapt,
+                        noise_means=noise_means, q_form=q_form, guard=guard)
 
     def _init_core(self, env: gym.Env, core_cls: type[UKFCore], **kwargs: Any) -> None:
         """Build the batch-1 core and expose the filter's attributes on the wrapper."""
