@@ -274,7 +274,7 @@ LAZY_OWN = {"ntsmc_gym.apps.evaluation.plots": "matplotlib",
             "ntsmc_gym.apps.training.callbacks": "stable_baselines3"}
 #: imports inside functions in the apps, all third-party packages that are slow to import
 #: (torch, SB3, matplotlib, SciPy's submodules, Ray, ...) or optional, and :data:`LAZY_OWN`
-MAX_FUNCTION_IMPORTS = 60
+MAX_FUNCTION_IMPORTS = 52
 
 
 def _function_imports(path: Path) -> list[tuple[int, str]]:

@@ -33,6 +33,7 @@ import math
 from collections.abc import Callable, Sequence
 
 import numpy as np
+from scipy.optimize import differential_evolution
 
 from ntsmc_gym.optim import make_optimizer, validate_bounds
 
@@ -184,8 +185,6 @@ def _run_cmaes(obj: BudgetedObjective, seed: int) -> None:
 
 
 def _run_de(obj: BudgetedObjective, seed: int, popsize: int) -> None:
-    from scipy.optimize import differential_evolution
-
     members = popsize * obj.dim
     differential_evolution(
         lambda xt: obj(xt.T), list(zip(obj.lower, obj.upper, strict=True)),

@@ -39,6 +39,7 @@ import time
 from collections.abc import Callable
 
 import numpy as np
+from scipy.optimize import differential_evolution
 
 from ntsmc_gym.apps.commands._common import Ranged, UniqueList
 from ntsmc_gym.apps.outputs import atomic_write_text, check_output_path
@@ -74,8 +75,6 @@ def _run_swarm(method: str, f: Callable, bounds: list, budget: int, seed: int, n
 
 
 def _run_de(f: Callable, bounds: list, budget: int, seed: int, popsize: int) -> float:
-    from scipy.optimize import differential_evolution
-
     d = len(bounds)
     maxiter = budget // (popsize * d) - 1
     if maxiter < 1:

@@ -15,6 +15,8 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from tqdm import tqdm
+
 from ntsmc_gym.apps.outputs import OutputSet, atomic_write_text
 from ntsmc_gym.apps.provenance import provenance
 from ntsmc_gym.rollout import EpisodeTrace, rollout
@@ -37,8 +39,6 @@ __all__ = ["compare_command", "evaluate_command", "render_first_episode"]
 
 
 def _progress(label: str):
-    from tqdm import tqdm
-
     bar: dict[str, Any] = {}
 
     def cb(done: int, total: int) -> None:

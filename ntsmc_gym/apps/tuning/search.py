@@ -12,6 +12,7 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 
 import numpy as np
+from tqdm.auto import tqdm
 
 from ntsmc_gym.apps.jobs import check_workers, make_pool
 from ntsmc_gym.optim import OptimizeResult
@@ -75,8 +76,6 @@ def population_search(cost: Callable[[np.ndarray], float],
     check_workers(workers)
     method = check_method(method)
     budget, n_agents = int(budget), int(n_agents)
-    from tqdm.auto import tqdm
-
     bar = tqdm(total=(budget // n_agents) * n_agents, desc=desc, unit="eval",
                disable=not progress)
     # the workers (or Ray) start once for every population
