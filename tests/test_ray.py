@@ -150,9 +150,13 @@ def test_failed_task_is_retried_once_then_reported_with_its_seed(ray, tmp_path):
 @pytest.mark.slow  # starts the session's Ray (~10 s) and runs tasks on it
 def test_episode_that_raises_is_reported_with_policy_scenario_seed(ray, tmp_path):
     from ntsmc_gym.apps.evaluation.episodes import EpisodeTask, EvalSettings, run_tasks
+    from ntsmc_gym.apps.evaluation.resolved import ResolvedPolicy
 
     missing = str(tmp_path / "no_such_model.zip")
-    task = EpisodeTask(missing, "nominal", 11, EvalSettings(episode_seconds=0.1))
+    # resolved in the parent (the file was there then); gone when the task runs
+    cell = ResolvedPolicy(missing, "no_such_model", "checkpoint", "RL checkpoint", "nominal",
+                          gains_source="checkpoint", checkpoint=missing)
+    task = EpisodeTask(cell, "nominal", 11, EvalSettings(episode_seconds=0.1))
     with pytest.raises(TaskFailed, match=r"scenario='nominal', seeds=\(11,\)") as exc:
         run_tasks([task], backend="ray")
     assert "no_such_model.zip" in str(exc.value)
